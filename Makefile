@@ -1,0 +1,30 @@
+# `make demo` and `make test` build the virtual environment themselves on first use.
+PYTHON ?= python3.11
+VENV := .venv
+PY := $(VENV)/bin/python
+export VK_ICD_FILENAMES ?= /usr/share/vulkan/icd.d/lvp_icd.json
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	# torch is pinned to the 2.14 line that torchrl 0.14's C++ extension is built against.
+	$(PY) -m pip install --quiet "torch==2.14.1"
+	$(PY) -m pip install --quiet -e ".[test]"
+	touch $@
+
+venv: $(VENV)/.installed
+
+demo: venv  ## TEO draws a reference sketch with the shipped agent in SAPIEN
+	$(PY) -m torchrl_sketch.execute robot=sapien
+
+smoke: venv  ## a two-minute end-to-end training run
+	$(PY) -m torchrl_sketch.train +experiment=smoke
+
+test: venv  ## the whole test suite
+	$(PY) -m pytest -q
+
+bench: venv
+	$(PY) -m torchrl_sketch.bench env
+	$(PY) -m torchrl_sketch.bench learner
+	$(PY) -m torchrl_sketch.bench ik
+
+.PHONY: venv demo smoke test bench

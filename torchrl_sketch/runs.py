@@ -1,0 +1,88 @@
+"""Run bookkeeping shared by every entry point: provenance, seeding, atomic checkpoints.
+
+Each run directory records what produced it (``run_info.json``: resolved config, seed, package
+versions, git commit) so that a figure can always be traced back and reproduced, and checkpoints are
+written atomically so that a killed run resumes from its last *complete* checkpoint.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import json
+import os
+import platform
+import random
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("torch", "torchrl", "tensordict", "numpy", "gymnasium", "hydra-core", "opencv-python-headless",
+            "opencv-python", "sapien", "pytorch-kinematics")
+
+
+def seed_everything(seed: int) -> None:
+    """Seed Python, NumPy and torch; environments and collectors take their own seeds as well."""
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def git_commit() -> dict[str, Any]:
+    """The commit the code runs from and whether the working tree had uncommitted changes."""
+    def git(*args: str) -> str:
+        return subprocess.run(["git", *args], cwd=REPO_ROOT, capture_output=True, text=True, check=True).stdout.strip()
+
+    try:
+        return {"commit": git("rev-parse", "HEAD"), "dirty": bool(git("status", "--porcelain", "--untracked-files=no"))}
+    except (OSError, subprocess.CalledProcessError):
+        return {"commit": None, "dirty": None}
+
+
+def package_versions() -> dict[str, str | None]:
+    versions: dict[str, str | None] = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            versions[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            versions[name] = None
+    return versions
+
+
+def record_run(run_dir: Path, config: dict[str, Any], seed: int) -> dict[str, Any]:
+    """Write ``run_info.json`` (config, seed, versions, commit, command line) into ``run_dir``."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    info = {
+        "seed": seed,
+        "command": sys.argv,
+        "versions": package_versions(),
+        "git": git_commit(),
+        "torch_threads": torch.get_num_threads(),
+        "config": config,
+    }
+    write_json_atomic(run_dir / "run_info.json", info)
+    return info
+
+
+def write_json_atomic(path: Path, data: Any) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=str))
+    os.replace(tmp, path)
+
+
+def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
+    """``torch.save`` to a temporary file, then rename: a reader never sees a half-written file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"checkpoint {path} does not exist")
+    return torch.load(path, map_location=map_location, weights_only=False)

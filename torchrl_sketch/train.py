@@ -1,0 +1,57 @@
+"""``python -m torchrl_sketch.train +experiment=paper``: the paper's whole training pipeline.
+
+Stages, each skipped when ``stages.<name>`` names an existing checkpoint:
+
+1. the sketch classifier behind the reward Theta (shipped in ``checkpoints/``);
+2. random-stroke supervised pre-training of the Q-network (section 4.2);
+3. Double-DQN with the pixel and classifier rewards (Eq. 4-6);
+4. evaluation of the trained agent on the test sketches (Table 3), when ``stages.evaluate``.
+
+Everything lands in the Hydra run directory, with ``run_info.json`` recording the resolved config,
+seed, package versions and git commit.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import hydra
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+from torchrl_sketch.runs import REPO_ROOT, record_run, seed_everything
+
+
+def resolve_checkpoint(value) -> Path | None:
+    """A stage's checkpoint setting as a path (relative paths are relative to the repository)."""
+    if value in (None, False, ""):
+        return None
+    path = Path(str(value))
+    return path if path.is_absolute() else REPO_ROOT / path
+
+
+@hydra.main(config_path="../conf", config_name="train", version_base="1.3")
+def main(cfg: DictConfig) -> Path | None:
+    from torchrl_sketch.training.classifier import run_classifier_training
+    from torchrl_sketch.training.dqn import run_dqn
+    from torchrl_sketch.training.pretrain import run_pretraining
+
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    torch.set_num_threads(cfg.threads)
+    seed_everything(cfg.seed)
+    record_run(run_dir, OmegaConf.to_container(cfg, resolve=True), cfg.seed)
+
+    classifier = resolve_checkpoint(cfg.stages.classifier) or run_classifier_training(cfg, run_dir)
+    pretrained = resolve_checkpoint(cfg.stages.pretrain) or run_pretraining(cfg, run_dir)
+    agent = run_dqn(cfg, run_dir, pretrained, classifier) if cfg.stages.dqn else pretrained
+    print(f"agent checkpoint: {agent}")
+    if cfg.stages.get("evaluate", False):
+        from torchrl_sketch.evaluation import evaluate_agent
+
+        evaluate_agent(cfg, agent, run_dir / "eval")
+    return agent
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,28 @@
+"""Pieces every training stage shares: the reference sketches it trains on and its metric logger."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from omegaconf import DictConfig
+from torchrl.record.loggers import Logger, get_logger
+
+from torchrl_sketch.data import build_references, train_dataset
+
+
+def training_references(cfg: DictConfig):
+    """The Double-DQN training set: ``dqn.train_size`` train-split sketches of the train categories.
+
+    Returns the references TensorDict and the category names its ``category`` indices refer to.
+    """
+    categories = list(cfg.data.train_categories)
+    drawings = train_dataset(cfg.data.root, categories, size=cfg.dqn.train_size, seed=cfg.seed,
+                             test_fraction=cfg.data.test_fraction)
+    return build_references(drawings, categories), categories
+
+
+def make_logger(cfg: DictConfig, run_dir: Path, stage: str) -> Logger | None:
+    """TorchRL's CSV (default) or TensorBoard logger writing under ``run_dir/logs/<stage>``."""
+    if not cfg.logger.backend:
+        return None
+    return get_logger(cfg.logger.backend, logger_name=str(run_dir / "logs"), experiment_name=stage)
