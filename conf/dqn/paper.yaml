@@ -3,7 +3,6 @@ num_envs: 16                # parallel environments in the batched SketchEnv
 pixel_strokes: 100          # steps rewarded by the pixel similarity (Eq. 5-6)
 total_strokes: 150          # steps per episode; steps >= pixel_strokes are rewarded by Theta (Eq. 4)
 max_total_strokes: 150000   # 15e4 environment steps (strokes) of training in total
-train_size: 3000            # reference sketches from the 8 train categories
 gamma: 0.9
 epsilon: 0.1                # epsilon-greedy exploration, constant
 buffer_size: 10000          # 10e3 transitions

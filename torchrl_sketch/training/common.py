@@ -7,17 +7,17 @@ from pathlib import Path
 from omegaconf import DictConfig
 from torchrl.record.loggers import Logger, get_logger
 
-from torchrl_sketch.data import build_references, train_dataset
+from torchrl_sketch.data import build_references, paper_train_drawings
 
 
 def training_references(cfg: DictConfig):
-    """The Double-DQN training set: ``dqn.train_size`` train-split sketches of the train categories.
+    """The Double-DQN training set: ``data.train_size`` train-split sketches of the train categories.
 
     Returns the references TensorDict and the category names its ``category`` indices refer to.
     """
     categories = list(cfg.data.train_categories)
-    drawings = train_dataset(cfg.data.root, categories, size=cfg.dqn.train_size, seed=cfg.seed,
-                             test_fraction=cfg.data.test_fraction)
+    drawings = paper_train_drawings(cfg.data.root, cfg.data.train_size, seed=cfg.data.seed,
+                                    test_fraction=cfg.data.test_fraction, categories=categories)
     return build_references(drawings, categories), categories
 
 

@@ -1,0 +1,64 @@
+"""Drawings -> canvas references, through the shared line model of :mod:`torchrl_sketch.canvas`."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from torchrl_sketch import canvas
+from torchrl_sketch.data.drawing import Drawing
+
+
+def drawing_to_canvas(
+    drawing: Drawing, canvas_size: int = canvas.CANVAS_SIZE, margin: int = canvas.CANVAS_MARGIN
+) -> list[np.ndarray]:
+    """The drawing's strokes as integer canvas points (aspect kept, margin, centred)."""
+    return canvas.fit_to_canvas(drawing.strokes, canvas_size, margin)
+
+
+def rasterize(
+    drawing: Drawing, canvas_size: int = canvas.CANVAS_SIZE, margin: int = canvas.CANVAS_MARGIN
+) -> np.ndarray:
+    """The drawing as a binary uint8 ``[M, M]`` image, exactly what the agent can retrace."""
+    return canvas.rasterize_strokes(drawing_to_canvas(drawing, canvas_size, margin), canvas_size)
+
+
+def build_references(
+    drawings: Sequence[Drawing],
+    categories: Sequence[str],
+    canvas_size: int = canvas.CANVAS_SIZE,
+    margin: int = canvas.CANVAS_MARGIN,
+) -> TensorDict:
+    """The environment's reference bank, batch ``[K]``.
+
+    Keys: ``"reference"`` uint8 ``[K, ceil(M*M/8)]`` (bit-packed image), ``"start"`` int64
+    ``[K, 2]`` (``(x, y)`` of the first canvas point, where the episode puts the pen) and
+    ``"category"`` int64 ``[K]`` (index into ``categories``).
+    """
+    if not drawings:
+        raise ValueError("build_references needs at least one drawing")
+    index_of = {name: index for index, name in enumerate(categories)}
+    images = np.empty((len(drawings), canvas_size, canvas_size), np.uint8)
+    starts = np.empty((len(drawings), 2), np.int64)
+    labels = np.empty(len(drawings), np.int64)
+    for row, drawing in enumerate(drawings):
+        if drawing.category not in index_of:
+            raise ValueError(
+                f"drawing key_id={drawing.key_id} has category {drawing.category!r}, "
+                f"not one of {list(categories)}"
+            )
+        points = drawing_to_canvas(drawing, canvas_size, margin)
+        images[row] = canvas.rasterize_strokes(points, canvas_size)
+        starts[row] = points[0][0]
+        labels[row] = index_of[drawing.category]
+    return TensorDict(
+        {
+            "reference": canvas.pack_canvas(torch.from_numpy(images)),
+            "start": torch.from_numpy(starts),
+            "category": torch.from_numpy(labels),
+        },
+        batch_size=[len(drawings)],
+    )

@@ -1,0 +1,103 @@
+"""The paper's categories and deterministic train/test splits (Section 5).
+
+A drawing's split depends only on its ``key_id`` (a SHA-256 hash mapped to [0, 1)), never on file
+order, Python's salted ``hash`` or a random state: the same drawing is in the same split on every
+machine, and raising ``test_fraction`` only moves drawings from train to test.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import heapq
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+from torchrl_sketch.data.drawing import Drawing
+from torchrl_sketch.data.formats import iter_drawings
+from torchrl_sketch.data.root import category_file, load_category
+
+PAPER_TRAIN_CATEGORIES = ("book", "hammer", "chair", "fan", "mountain", "flower", "bus", "whale")
+PAPER_TEST_CATEGORIES = ("wine bottle", "dog", "triangle", "sun", "The Mona Lisa")
+PAPER_CATEGORIES = PAPER_TRAIN_CATEGORIES + PAPER_TEST_CATEGORIES
+PAPER_TRAIN_SIZE = 3000
+DEFAULT_TEST_FRACTION = 0.05
+SPLITS = ("train", "test")
+
+
+def _unit_hash(text: str) -> float:
+    """A stable number in [0, 1) from the first 8 bytes of SHA-256."""
+    digest = hashlib.sha256(text.encode("utf-8")).digest()
+    return int.from_bytes(digest[:8], "big") / 2.0**64
+
+
+def split_of(key_id: str, test_fraction: float = DEFAULT_TEST_FRACTION) -> str:
+    """``"test"`` for the ``test_fraction`` of key ids whose hash falls below it, else ``"train"``."""
+    if not 0.0 <= test_fraction <= 1.0:
+        raise ValueError(f"test_fraction must be in [0, 1], got {test_fraction}")
+    return "test" if _unit_hash(key_id) < test_fraction else "train"
+
+
+def split_drawings(
+    drawings: Iterable[Drawing], split: str, test_fraction: float = DEFAULT_TEST_FRACTION
+) -> list[Drawing]:
+    """The drawings of one split, in their input order."""
+    if split not in SPLITS:
+        raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+    return [drawing for drawing in drawings if split_of(drawing.key_id, test_fraction) == split]
+
+
+def paper_train_drawings(
+    root: str | Path | None = None,
+    train_size: int = PAPER_TRAIN_SIZE,
+    seed: int = 0,
+    test_fraction: float = DEFAULT_TEST_FRACTION,
+    categories: Sequence[str] = PAPER_TRAIN_CATEGORIES,
+) -> list[Drawing]:
+    """A training set of ``train_size`` drawings (Table 2: 3000) from the train splits, balanced.
+
+    Categories take turns giving one drawing each (so each gives ``train_size // len(categories)``,
+    the first ones one more); a category that runs out of train drawings drops out and the others
+    fill its share. Within a category the drawings whose ``(seed, key_id)`` hash is smallest come
+    first, so the choice depends on the seed but not on file order; each file is streamed once,
+    keeping only the current best candidates. Fewer train drawings than ``train_size`` in all is an
+    error rather than a silently smaller set.
+    """
+    if train_size < len(categories):
+        raise ValueError(f"train_size {train_size} is smaller than the {len(categories)} categories")
+    ranked: list[list[Drawing]] = []
+    for category in categories:
+        candidates = (d for d in iter_drawings(category_file(root, category), category=category)
+                      if split_of(d.key_id, test_fraction) == "train")
+        ranked.append(heapq.nsmallest(train_size, candidates, key=lambda d: _unit_hash(f"{seed}:{d.key_id}")))
+    available = sum(len(drawings) for drawings in ranked)
+    if available < train_size:
+        counts = ", ".join(f"{c}: {len(d)}" for c, d in zip(categories, ranked))
+        raise ValueError(
+            f"train_size={train_size} needs {train_size} train drawings, but the train splits at "
+            f"test_fraction={test_fraction} hold {available} ({counts}); lower data.train_size or "
+            "data.test_fraction, or download the full category files"
+        )
+    per_category = [0] * len(categories)
+    while sum(per_category) < train_size:
+        for index, drawings in enumerate(ranked):
+            if per_category[index] < len(drawings) and sum(per_category) < train_size:
+                per_category[index] += 1
+    return [d for drawings, n in zip(ranked, per_category) for d in drawings[:n]]
+
+
+def paper_test_drawings(
+    root: str | Path | None = None,
+    limit_per_category: int | None = None,
+    test_fraction: float = DEFAULT_TEST_FRACTION,
+) -> dict[str, list[Drawing]]:
+    """Evaluation drawings per category: the test split of the 8 train categories, all of the 5 others.
+
+    ``limit_per_category`` caps the drawings read from each file (``None``: the whole file).
+    """
+    test_sets = {}
+    for category in PAPER_CATEGORIES:
+        drawings = load_category(root, category, limit=limit_per_category)
+        if category in PAPER_TRAIN_CATEGORIES:
+            drawings = split_drawings(drawings, "test", test_fraction)
+        test_sets[category] = drawings
+    return test_sets
