@@ -6,6 +6,7 @@ defaults:
   - classifier: default
   - pretrain: paper
   - dqn: paper
+  - eval: default
   - _self_
 
 seed: 0
@@ -18,6 +19,7 @@ stages:
   classifier: checkpoints/classifier_paper13.pt   # null: train it in this run
   pretrain: null                                   # null: pre-train in this run; or a checkpoint path
   dqn: true
+  evaluate: false                                  # true: Table 3 and Fig. 5 of the agent into <run dir>/eval
 
 optim:
   lr: 1.0e-6         # Double-DQN learning rate (Table 2)

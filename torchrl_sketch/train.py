@@ -49,7 +49,7 @@ def main(cfg: DictConfig) -> Path | None:
     if cfg.stages.get("evaluate", False):
         from torchrl_sketch.evaluation import evaluate_agent
 
-        evaluate_agent(cfg, agent, run_dir / "eval")
+        evaluate_agent(cfg, agent, run_dir / "eval", classifier=classifier, pretrained=pretrained)
     return agent
 
 

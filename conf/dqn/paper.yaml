@@ -14,4 +14,5 @@ frames_per_batch: 128       # transitions per collector batch (num_envs x 8 step
 updates_per_batch: 128      # gradient updates per collector batch: one update per collected transition
 init_random_frames: 0       # the network starts pre-trained, so no purely random warm-up
 num_workers: 0              # >0: TorchRL multi-process collector with that many worker processes
+bf16: false                 # run the Q-network under bfloat16 autocast (see python -m torchrl_sketch.bench learner)
 checkpoint_interval: 2000   # gradient updates between atomic checkpoints

@@ -30,7 +30,7 @@ class SketchClassifier(nn.Module):
     global average pooling, dropout and one linear layer to the category logits.
 
     Why this shape: ``Theta`` is evaluated on every environment of a batch at every step of the last
-    phase, on CPU in CI, so the network must score 1024 canvases in well under a second; about 100K
+    phase, on CPU in CI, so the network must score 1024 canvases in under a second on 2 cores; about 100K
     parameters do that and ship in under 1 MB. The strided first layer is where the cost is saved
     (one-pixel lines on a mostly empty canvas carry little detail at full resolution). Global
     average pooling keeps the parameter count independent of the canvas size and makes the
@@ -131,17 +131,6 @@ class ClassifierReward:
         )
         self.packed_size = packed_size(model.canvas_size)
 
-    @classmethod
-    def from_checkpoint(
-        cls,
-        path: str | os.PathLike,
-        env_categories: Sequence[str] | None = None,
-        device: torch.device | str = "cpu",
-    ) -> ClassifierReward:
-        """``Theta`` of a checkpoint written by :func:`save_classifier`, on ``device``."""
-        model, checkpoint = load_classifier(path, map_location=device)
-        return cls(model, checkpoint["categories"], env_categories)
-
     def to(self, device: torch.device | str) -> ClassifierReward:
         """Move the network to ``device`` (the environment's); returns ``self``."""
         self.device = torch.device(device)
@@ -220,3 +209,17 @@ def load_classifier(
     model = SketchClassifier(**checkpoint["model"])
     model.load_state_dict(checkpoint["state_dict"])
     return model.to(map_location).eval(), checkpoint
+
+
+def load_classifier_reward(
+    path: str | os.PathLike,
+    env_categories: Sequence[str] | None = None,
+    device: torch.device | str = "cpu",
+) -> ClassifierReward:
+    """``Theta`` from a checkpoint of :func:`save_classifier`, on ``device``.
+
+    Pass the category list the environment's references were built with as ``env_categories``
+    whenever it is not the classifier's own list (e.g. the 8 training categories).
+    """
+    model, checkpoint = load_classifier(path, map_location=device)
+    return ClassifierReward(model, checkpoint["categories"], env_categories)

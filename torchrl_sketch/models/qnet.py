@@ -22,6 +22,8 @@ are (pen up/down, patch row, patch column), aligned with the local patch.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import torch
 from tensordict import TensorDict
 from torch import nn
@@ -30,6 +32,7 @@ from torchrl.modules import QValueActor
 
 from torchrl_sketch.canvas import CANVAS_SIZE, NUM_ACTIONS, PATCH_SIZE
 from torchrl_sketch.envs.observation import expand_observation
+from torchrl_sketch.runs import load_checkpoint
 
 OBSERVATION_KEYS = ("canvas", "reference", "pen", "pen_down")
 """The environment's compact keys the actor reads (the streams are expanded inside the network)."""
@@ -89,25 +92,40 @@ class SketchQNetwork(nn.Module):
     streams are expanded here, on the network's device, for every forward pass. Any leading batch
     shape is accepted. ``bf16=True`` runs the network under ``torch.autocast`` in bfloat16 and
     returns float32 Q-values, so losses and argmax stay in full precision.
+
+    The streams of the last call are kept and reused when the very same input tensors come back
+    unmodified (same objects, same version counters): Double-DQN evaluates the next state with the
+    online and the target parameters, and this saves one of its three expansions.
     """
 
     def __init__(self, qnet: QNetwork, bf16: bool = False) -> None:
         super().__init__()
         self.qnet = qnet
         self.bf16 = bf16
+        self._cached_inputs: tuple[tuple[torch.Tensor, int], ...] = ()
+        self._cached_streams: tuple[torch.Tensor, torch.Tensor] | None = None
 
-    def forward(
-        self, canvas: torch.Tensor, reference: torch.Tensor, pen: torch.Tensor, pen_down: torch.Tensor
-    ) -> torch.Tensor:
-        batch_shape = canvas.shape[:-1]
+    def _streams(self, *inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        cached = self._cached_inputs
+        if len(cached) == len(inputs) and all(x is c and x._version == v for x, (c, v) in zip(inputs, cached)):
+            return self._cached_streams
+        canvas, reference, pen, pen_down = inputs
         observation = TensorDict(
             canvas=canvas.reshape(-1, canvas.shape[-1]),
             reference=reference.reshape(-1, reference.shape[-1]),
             pen=pen.reshape(-1, pen.shape[-1]),
             pen_down=pen_down.reshape(-1, pen_down.shape[-1]),
-            batch_size=[batch_shape.numel()],
+            batch_size=[canvas.shape[:-1].numel()],
         )
-        global_stream, local_patch = expand_observation(observation)
+        self._cached_streams = expand_observation(observation)
+        self._cached_inputs = tuple((x, x._version) for x in inputs)
+        return self._cached_streams
+
+    def forward(
+        self, canvas: torch.Tensor, reference: torch.Tensor, pen: torch.Tensor, pen_down: torch.Tensor
+    ) -> torch.Tensor:
+        batch_shape = canvas.shape[:-1]
+        global_stream, local_patch = self._streams(canvas, reference, pen, pen_down)
         with torch.autocast(canvas.device.type, dtype=torch.bfloat16, enabled=self.bf16):
             q_values = self.qnet(global_stream, local_patch)
         return q_values.float().reshape(*batch_shape, -1)
@@ -130,3 +148,26 @@ def make_qvalue_actor(
         spec=Categorical(qnet.output_network[-1].out_features, device=device),
         action_space="categorical",
     )
+
+
+def load_agent(path: str | Path, device: torch.device | str = "cpu", bf16: bool = False) -> QValueActor:
+    """The greedy Q-value actor of an agent or pre-training checkpoint.
+
+    Agent checkpoints (Double-DQN) hold the actor's state dict under ``"actor"``; pre-training
+    checkpoints hold the bare Q-network's under ``"qnet"``. Either way the network is rebuilt with the
+    ``pretrain.hidden_activation`` it was trained with (default: on), as it has no weights to show it.
+    """
+    path = Path(path)
+    checkpoint = load_checkpoint(path, device)
+    if not isinstance(checkpoint, dict) or not {"actor", "qnet"} & set(checkpoint):
+        keys = sorted(checkpoint) if isinstance(checkpoint, dict) else type(checkpoint).__name__
+        raise ValueError(f"{path} is not an agent checkpoint: expected a dict with key 'actor' or 'qnet', got {keys}")
+    pretrain_config = (checkpoint.get("config") or {}).get("pretrain") or {}
+    qnet = QNetwork(hidden_activation=bool(pretrain_config.get("hidden_activation", True)))
+    if "actor" in checkpoint:
+        actor = make_qvalue_actor(qnet, device=device, bf16=bf16)
+        actor.load_state_dict(checkpoint["actor"])
+    else:
+        qnet.load_state_dict(checkpoint["qnet"])
+        actor = make_qvalue_actor(qnet, device=device, bf16=bf16)
+    return actor.eval()

@@ -22,7 +22,7 @@ from torchrl.modules import EGreedyModule
 from torchrl.objectives import DQNLoss, HardUpdate
 
 from torchrl_sketch.envs import SketchEnv
-from torchrl_sketch.models import load_classifier_reward, make_qvalue_actor
+from torchrl_sketch.models import load_agent, load_classifier_reward, make_qvalue_actor
 from torchrl_sketch.runs import load_checkpoint, save_checkpoint
 from torchrl_sketch.training.common import make_logger, training_references
 
@@ -46,13 +46,14 @@ def make_env(cfg: DictConfig, references, theta, device: torch.device, seed: int
 class _EnvFactory:
     """Picklable constructor, so TorchRL's multi-process collectors can build the env in each worker."""
 
-    def __init__(self, cfg: DictConfig, references, classifier_path: Path, seed: int):
-        self.cfg, self.references, self.classifier_path, self.seed = cfg, references, classifier_path, seed
+    def __init__(self, cfg: DictConfig, references, categories: list[str], classifier_path: Path, seed: int):
+        self.cfg, self.references, self.categories = cfg, references, categories
+        self.classifier_path, self.seed = classifier_path, seed
 
     def __call__(self) -> SketchEnv:
         torch.set_num_threads(1)
         device = torch.device(self.cfg.device)
-        theta = load_classifier_reward(self.classifier_path, device=device)
+        theta = load_classifier_reward(self.classifier_path, env_categories=self.categories, device=device)
         return make_env(self.cfg, self.references, theta, device, self.seed)
 
 
@@ -63,10 +64,9 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
     references, categories = training_references(cfg)
 
     # ---- model: the pre-trained Q-network, then epsilon-greedy exploration around it
-    actor = make_qvalue_actor(device=device)
-    if pretrained is not None:
-        actor.load_state_dict(load_checkpoint(pretrained, device)["actor"])
-    make_env_fn = _EnvFactory(cfg, references, classifier_path, cfg.seed)
+    actor = (load_agent(pretrained, device, bf16=cfg.dqn.bf16).train() if pretrained is not None
+             else make_qvalue_actor(device=device, bf16=cfg.dqn.bf16))
+    make_env_fn = _EnvFactory(cfg, references, categories, classifier_path, cfg.seed)
     probe_env = make_env_fn() if cfg.dqn.num_workers == 0 else None
     action_spec = (probe_env or make_env(cfg, references, None, device, cfg.seed)).action_spec
     exploration = EGreedyModule(action_spec, eps_init=cfg.dqn.epsilon, eps_end=cfg.dqn.epsilon, annealing_num_steps=1)

@@ -1,0 +1,4 @@
+# Which test sketches Table 3 and Fig. 5 are computed on.
+categories: null     # null: data.train_categories + data.test_categories (the paper's 13); or [names]
+per_category: 20     # the first N drawings of each category's test split (key_id hash split)
+figures: true        # one Fig. 5 PNG per sketch; overview.png (first sketch per category) is always drawn

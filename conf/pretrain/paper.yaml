@@ -1,0 +1,22 @@
+# Random-stroke supervised pre-training of the Q-network (Section 4.2, Table 2 "Pre-training").
+epochs: 60000               # 60e3 epochs; one epoch = one Adam step on batch_size samples
+batch_size: 128
+lr: 1.0e-5
+max_strokes: 100            # strokes (agent moves) per random reference: uniform in 1..max_strokes
+total_strokes: 100          # moves of the greedy evaluation rollout on real sketches
+references_per_refresh: 128 # random references per sample pool (about max_strokes / 2 samples each)
+refresh_every: 50           # epochs served by one pool: 50 x 128 samples ~ one pass over the pool
+style:                      # what random references look like (torchrl_sketch.training.random_strokes.StrokeStyle)
+  lift_probability: 0.05    # per pen-down move: lift the pen and jump to a random point
+  turn_probability: 0.3     # per pen-down move: new direction instead of repeating the last move
+  long_move_bias: 2.0       # new moves drawn with weight max(|dx|, |dy|) ** long_move_bias
+hidden_activation: true     # ReLU after FC 512 (see torchrl_sketch.models.qnet)
+bf16: false                 # run the network under bfloat16 autocast
+log_interval: 100           # epochs between train/* metric rows
+checkpoint_interval: 1000   # epochs between atomic resumable checkpoints
+progress: true              # tqdm progress bar
+eval:
+  interval: 5000            # epochs between evaluations (and at the end)
+  heldout_references: 128   # fixed held-out random references (own seed stream) for action accuracy
+  sketches_per_category: 8  # real test sketches per paper category for the greedy rollout
+  read_per_category: 80     # drawings read per category file to find them (train categories keep ~20%)

@@ -1,0 +1,205 @@
+"""``python -m torchrl_sketch.evaluate``: Table 3, Fig. 5 and waypoint files from a real run.
+
+One small evaluation (2 categories x 2 test sketches, the paper's 150-step episode) runs through the
+command line with a randomly initialised agent and classifier written here; the tests read what it
+left in its run directory. ``book`` is the agent's training category, ``dog`` one it never saw and
+that the classifier does not know.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from matplotlib.image import imread
+from tensordict import TensorDict
+
+from torchrl_sketch import canvas
+from torchrl_sketch.data import build_references, drawing_to_canvas, load_category, split_drawings
+from torchrl_sketch.envs import SketchEnv
+from torchrl_sketch.evaluate import evaluate
+from torchrl_sketch.evaluation import run_episodes
+from torchrl_sketch.models import load_agent
+from torchrl_sketch.evaluation.table3 import PAPER_TABLE3
+from torchrl_sketch.models.classifier import SketchClassifier, save_classifier
+from torchrl_sketch.models.qnet import QNetwork, make_qvalue_actor
+from torchrl_sketch.runs import save_checkpoint
+from torchrl_sketch.training.expert import EXPERT_KEY, expert_policy, with_expert_actions
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+CATEGORIES = ["book", "dog"]
+PER_CATEGORY = 2
+FILE_DRAWINGS = 200
+REQUIRED_COLUMNS = [
+    "category", "split", "n", "similarity", "mse_similarity", "blank_mse_similarity", "expert_similarity",
+    "pretrained_similarity", "reward", "strokes", "points", "velocity", "category_strokes",
+    "category_points", "category_velocity", "paper_mse_similarity", "paper_reward",
+]
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory) -> dict[str, Path]:
+    """A random-init agent (trained on ``book`` only), its pre-training checkpoint and a classifier."""
+    folder = tmp_path_factory.mktemp("inputs")
+    torch.manual_seed(0)
+    agent = make_qvalue_actor()
+    save_checkpoint(folder / "agent.pt", {"actor": agent.state_dict(), "categories": ["book"]})
+    save_checkpoint(folder / "pretrained.pt", {"qnet": QNetwork().state_dict(),
+                                                "config": {"pretrain": {"hidden_activation": True}}})
+    save_classifier(folder / "classifier.pt", SketchClassifier(2), ["book", "cat"])
+    return {"checkpoint": folder / "agent.pt", "pretrained": folder / "pretrained.pt",
+            "classifier.checkpoint": folder / "classifier.pt"}
+
+
+@pytest.fixture(scope="module")
+def official_root(quickdraw_root, tmp_path_factory) -> Path:
+    """A folder in the official download layout (``<category>.ndjson``) with the first real drawings."""
+    root = tmp_path_factory.mktemp("official")
+    for category in CATEGORIES:
+        lines = (quickdraw_root / "simplified" / f"{category}.ndjson").read_text().splitlines(keepends=True)
+        (root / f"{category}.ndjson").write_text("".join(lines[:FILE_DRAWINGS]))
+    return root
+
+
+@pytest.fixture(scope="module")
+def run_dir(inputs, official_root, tmp_path_factory) -> Path:
+    """The run directory of one ``python -m torchrl_sketch.evaluate`` call, started outside the repo."""
+    out = tmp_path_factory.mktemp("evaluation")
+    command = [
+        sys.executable, "-m", "torchrl_sketch.evaluate",
+        *(f"{key}={path}" for key, path in inputs.items()),
+        f"data.root={official_root}", f"eval.categories=[{','.join(CATEGORIES)}]",
+        f"eval.per_category={PER_CATEGORY}", f"hydra.run.dir={out}", "threads=1",
+    ]
+    result = subprocess.run(command, cwd=out, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    return out
+
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def test_table3_has_a_row_per_category_and_the_split_means(run_dir):
+    rows = read_csv(run_dir / "table3.csv")
+    assert set(REQUIRED_COLUMNS) <= set(rows[0])
+    assert [row["category"] for row in rows] == [*CATEGORIES, "train mean", "test mean"]
+    assert [row["split"] for row in rows] == ["train", "test", "train", "test"]
+    assert [int(row["n"]) for row in rows] == [PER_CATEGORY] * 4
+    book = rows[0]
+    assert float(book["paper_mse_similarity"]) == PAPER_TABLE3["book"].mse_similarity
+    assert float(book["paper_reward"]) == PAPER_TABLE3["book"].reward
+    assert [int(row["category_drawings"]) for row in rows] == [FILE_DRAWINGS] * 4  # one category per mean row
+    for row in rows:
+        assert 0.0 < float(row["blank_mse_similarity"]) < 100.0
+        assert float(row["category_strokes"]) > 0 and float(row["velocity"]) > 0
+    markdown = (run_dir / "table3.md").read_text().splitlines()
+    table = [line for line in markdown if line.startswith("| ")]
+    assert table[0].split(" | ")[:3] == ["| category", "split", "n"]
+    assert len(table) == 1 + len(rows)
+
+
+def test_expert_retraces_the_test_sketches(run_dir):
+    for row in read_csv(run_dir / "table3.csv"):
+        assert float(row["expert_similarity"]) > 90.0, row
+
+
+def test_reward_is_nan_where_the_classifier_does_not_know_the_category(run_dir):
+    rows = {row["category"]: row for row in read_csv(run_dir / "table3.csv")}
+    assert math.isfinite(float(rows["book"]["reward"]))
+    assert math.isnan(float(rows["dog"]["reward"])) and math.isnan(float(rows["dog"]["theta_reward"]))
+    assert math.isfinite(float(rows["dog"]["pixel_reward"]))
+
+
+def test_metrics_json_holds_the_table_means(run_dir):
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    rows = {row["category"]: row for row in read_csv(run_dir / "table3.csv")}
+    assert metrics["sketches"] == len(CATEGORIES) * PER_CATEGORY
+    assert metrics["classifier_categories"] == ["book"]
+    for name in ("similarity", "mse_similarity", "expert_similarity"):
+        assert metrics["train_mean"][name] == pytest.approx(float(rows["train mean"][name]))
+        assert metrics["categories"]["dog"][name] == pytest.approx(float(rows["dog"][name]))
+    assert (run_dir / "run_info.json").is_file()
+
+
+def test_figures_are_png_images(run_dir):
+    for index in range(PER_CATEGORY):
+        for category in CATEGORIES:
+            image = imread(run_dir / "figures" / f"{category}_{index}.png")
+            assert image.ndim == 3 and image.shape[0] > 100 and image.shape[1] > 300
+    overview = imread(run_dir / "overview.png")
+    assert overview.shape[0] > overview.shape[1] / 2
+
+
+def test_waypoint_files_replay_to_the_scores_of_the_table(run_dir, official_root):
+    """Replaying each waypoint file in a fresh env gives the canvas whose similarity was reported."""
+    sketches = {(row["category"], int(row["index"])): row for row in read_csv(run_dir / "sketches.csv")}
+    test_fraction = json.loads((run_dir / "run_info.json").read_text())["config"]["data"]["test_fraction"]
+    for category in CATEGORIES:
+        drawings = split_drawings(load_category(official_root, category), "test", test_fraction)[:PER_CATEGORY]
+        for index, drawing in enumerate(drawings):
+            record = json.loads((run_dir / "waypoints" / f"{category}_{index}.json").read_text())
+            assert record["canvas_size"] == canvas.CANVAS_SIZE and record["key_id"] == drawing.key_id
+            waypoints = np.asarray(record["waypoints"])
+            assert waypoints.shape == (151, 3) and waypoints[0, 2] == 0
+            final = replay(build_references([drawing], [category]), waypoints)
+            reference = torch.from_numpy(canvas.rasterize_strokes(drawing_to_canvas(drawing)))
+            expected = float(sketches[(category, index)]["similarity"])
+            assert float(canvas.similarity(final, reference)) == pytest.approx(expected, abs=1e-6)
+
+
+def test_expert_waypoints_replay_to_the_recorded_canvas(quickdraw_root):
+    drawings = [d for c in CATEGORIES for d in split_drawings(load_category(quickdraw_root, c), "test")[:2]]
+    references = build_references(drawings, CATEGORIES)
+    references = with_expert_actions(references, [drawing_to_canvas(d) for d in drawings], 150)
+    env = SketchEnv(references, batch_size=len(drawings), pixel_strokes=150, total_strokes=150, seed=0,
+                    carry_keys=(EXPERT_KEY,))
+    episodes = run_episodes(env, expert_policy())
+    assert bool((episodes.similarity > 0.9).all()), episodes.similarity
+    for row in range(len(drawings)):
+        single = references[row : row + 1]
+        final = replay(single, episodes.waypoints[row].numpy())
+        assert torch.equal(final, episodes.canvas[row])
+
+
+def replay(references: TensorDict, waypoints: np.ndarray) -> torch.Tensor:
+    """The final canvas of a fresh one-sketch env driven by the actions of ``waypoints``."""
+    actions = canvas.waypoints_to_actions(waypoints)
+    env = SketchEnv(references, batch_size=1, pixel_strokes=len(actions), total_strokes=len(actions), seed=0)
+    td = env.reset()
+    assert td["pen"][0].tolist() == list(waypoints[0, :2])
+    for action in actions:
+        td = env.step(td.set("action", torch.tensor([int(action)])))["next"]
+    return canvas.unpack_canvas(td["canvas"][0])
+
+
+def test_load_agent_reads_agent_and_pretraining_checkpoints(inputs):
+    for key in ("checkpoint", "pretrained"):
+        actor = load_agent(inputs[key])
+        out = actor(TensorDict({"canvas": torch.zeros(3, 882, dtype=torch.uint8),
+                                "reference": torch.zeros(3, 882, dtype=torch.uint8),
+                                "pen": torch.full((3, 2), 40), "pen_down": torch.zeros(3, 1, dtype=torch.bool)},
+                               batch_size=[3]))
+        assert out["action"].shape == (3,) and out["action_value"].shape == (3, canvas.NUM_ACTIONS)
+    with pytest.raises(ValueError, match="not an agent checkpoint"):
+        load_agent(inputs["classifier.checkpoint"])
+
+
+def test_missing_input_file_names_it_and_how_to_make_it(inputs, tmp_path):
+    with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
+        missing_agent = compose("evaluate", overrides=[f"checkpoint={tmp_path / 'none.pt'}"])
+        missing_classifier = compose("evaluate", overrides=[f"checkpoint={inputs['checkpoint']}", "pretrained=null",
+                                                            "classifier.checkpoint=checkpoints/absent.pt"])
+    with pytest.raises(FileNotFoundError, match=r"none\.pt.*torchrl_sketch\.train"):
+        evaluate(missing_agent, tmp_path)
+    with pytest.raises(FileNotFoundError, match=r"absent\.pt.*torchrl_sketch\.train_classifier"):
+        evaluate(missing_classifier, tmp_path)

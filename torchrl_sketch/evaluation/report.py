@@ -1,0 +1,252 @@
+"""The evaluation run behind Table 3 and Fig. 5: test sketches -> greedy episodes -> files.
+
+Sketches: the first ``eval.per_category`` drawings of each category's *test* split (the key_id
+hash split of :func:`torchrl_sketch.data.split_drawings`), for the 8 training categories and, for
+consistency, for categories the agent never saw as well. Three policies redraw them in the
+Double-DQN episode (``dqn.pixel_strokes`` steps rewarded by pixel similarity, up to
+``dqn.total_strokes`` rewarded by ``Theta``), each in one batched environment holding every
+sketch: the agent (argmax Q), the same network before Double-DQN (the pre-training checkpoint)
+and the expert tracer that retraces the reference's own strokes (the budget's ceiling).
+
+Categories the classifier was not trained on have no ``Theta``: their classifier-phase rewards
+are NaN, so ``reward`` and ``theta_reward`` are NaN there while ``pixel_reward`` is still reported.
+
+Outputs in ``out_dir``: ``table3.csv`` / ``table3.md`` (:mod:`torchrl_sketch.evaluation.table3`),
+``sketches.csv`` (one row per sketch), ``metrics.json`` (means), ``waypoints/<category>_<i>.json``
+(the agent's pen plan, the robot's input), ``figures/<category>_<i>.png`` and ``overview.png``
+(Fig. 5). ``<category>`` has spaces replaced by underscores; ``i`` counts a category's sketches.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+from omegaconf import DictConfig
+
+from torchrl_sketch.data import (
+    Drawing,
+    build_references,
+    category_stats,
+    drawing_to_canvas,
+    load_category,
+    sketch_stats,
+    split_drawings,
+)
+from torchrl_sketch.envs import SketchEnv
+from torchrl_sketch.evaluation import figures, table3
+from torchrl_sketch.evaluation.rollout import Episodes, run_episodes
+from torchrl_sketch.models import load_agent
+from torchrl_sketch.models.classifier import ClassifierReward, load_classifier
+from torchrl_sketch.runs import load_checkpoint, write_json_atomic
+from torchrl_sketch.training.expert import EXPERT_KEY, expert_policy, with_expert_actions
+
+
+class KnownCategoryTheta:
+    """``Theta`` for an evaluation list that may hold categories the classifier does not know.
+
+    Known categories get the classifier's probability (:class:`ClassifierReward`); the others NaN,
+    so their classification reward is reported as undefined rather than guessed.
+    """
+
+    def __init__(self, classifier: Path | None, categories: Sequence[str], device: torch.device) -> None:
+        self.reward: ClassifierReward | None = None
+        known: list[str] = []
+        if classifier is not None:
+            model, checkpoint = load_classifier(classifier, map_location=device)
+            known = [name for name in categories if name in checkpoint["categories"]]
+            if known:
+                self.reward = ClassifierReward(model, checkpoint["categories"], env_categories=known)
+        self.known = known
+        self.local_index = torch.tensor([known.index(name) if name in known else -1 for name in categories],
+                                        dtype=torch.int64, device=device)
+
+    def __call__(self, canvas_packed: torch.Tensor, category: torch.Tensor) -> torch.Tensor:
+        local = self.local_index.to(category.device)[category]
+        theta = torch.full(category.shape, math.nan, dtype=torch.float32, device=canvas_packed.device)
+        known = local >= 0
+        if self.reward is not None and bool(known.any()):
+            theta[known] = self.reward(canvas_packed[known], local[known])
+        return theta
+
+
+def evaluation_sketches(cfg: DictConfig, categories: Sequence[str]) -> tuple[list[Drawing], dict[str, dict]]:
+    """The evaluated drawings (category by category) and each category's whole-file figures."""
+    per_category = int(cfg.eval.per_category)
+    if per_category < 1:
+        raise ValueError(f"eval.per_category must be >= 1, got {per_category}")
+    repeated = sorted({name for name in categories if list(categories).count(name) > 1})
+    if repeated:
+        raise ValueError(f"eval.categories lists {repeated} more than once")
+    drawings, category_figures = [], {}
+    for category in categories:
+        everything = load_category(cfg.data.root, category, limit=cfg.data.limit_per_category)
+        chosen = split_drawings(everything, "test", cfg.data.test_fraction)[:per_category]
+        if not chosen:
+            raise ValueError(
+                f"category {category!r} has no test-split drawing among the {len(everything)} read "
+                f"(data.limit_per_category={cfg.data.limit_per_category}, data.test_fraction={cfg.data.test_fraction})"
+            )
+        drawings.extend(chosen)
+        category_figures[category] = category_stats(everything)
+    return drawings, category_figures
+
+
+def evaluate_agent(
+    cfg: DictConfig,
+    checkpoint: Path,
+    out_dir: Path,
+    classifier: Path | None = None,
+    pretrained: Path | None = None,
+) -> dict:
+    """Evaluate the agent of ``checkpoint``, write Table 3 and Fig. 5 into ``out_dir``, return the means.
+
+    ``classifier`` provides ``Theta`` (``None``: the classifier-phase reward is NaN); ``pretrained``
+    is the agent before Double-DQN (``None``: its column is NaN). Reads ``cfg.data``, ``cfg.env``,
+    ``cfg.dqn.pixel_strokes`` / ``total_strokes``, ``cfg.eval``, ``cfg.device`` and ``cfg.seed``.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    device = torch.device(cfg.device)
+    categories = list(cfg.eval.categories or [*cfg.data.train_categories, *cfg.data.test_categories])
+    drawings, category_figures = evaluation_sketches(cfg, categories)
+    canvas_size, margin = int(cfg.data.canvas_size), int(cfg.data.margin)
+    references = build_references(drawings, categories, canvas_size, margin)
+    strokes = [drawing_to_canvas(drawing, canvas_size, margin) for drawing in drawings]
+    references = with_expert_actions(references, strokes, int(cfg.dqn.total_strokes), canvas_size)
+    theta = KnownCategoryTheta(classifier, categories, device)
+    env = SketchEnv(
+        references,
+        batch_size=len(drawings),
+        device=device,
+        pixel_strokes=cfg.dqn.pixel_strokes,
+        total_strokes=cfg.dqn.total_strokes,
+        similarity_scale=cfg.env.similarity_scale,
+        step_penalty=cfg.env.step_penalty,
+        slow_threshold=cfg.env.slow_threshold,
+        theta=theta,
+        seed=cfg.seed,
+        canvas_size=canvas_size,
+        carry_keys=(EXPERT_KEY,),
+    )
+
+    agent = run_episodes(env, load_agent(checkpoint, device))
+    expert = run_episodes(env, expert_policy())
+    before = run_episodes(env, load_agent(pretrained, device)) if pretrained is not None else None
+
+    sketches = _sketch_records(drawings, agent, expert, before)
+    trained_on = load_checkpoint(checkpoint, "cpu").get("categories") or list(cfg.data.train_categories)
+    rows = table3.category_rows(sketches, categories, trained_on, category_figures)
+    title = f"Table 3: {Path(checkpoint).name}, {len(drawings)} test sketches"
+    table3.write_csv(out_dir / "table3.csv", rows, table3.COLUMNS)
+    table3.write_markdown(out_dir / "table3.md", rows, title)
+    table3.write_csv(out_dir / "sketches.csv", sketches, ["category", "index", "key_id", *table3.MEASURED_COLUMNS])
+    _write_waypoints(out_dir / "waypoints", sketches, agent, canvas_size)
+    _write_figures(out_dir, sketches, agent, categories, bool(cfg.eval.figures))
+
+    by_name = {row["category"]: _json_row(row) for row in rows}
+    metrics = {
+        "checkpoint": str(checkpoint),
+        "pretrained": None if pretrained is None else str(pretrained),
+        "classifier": None if classifier is None else str(classifier),
+        "classifier_categories": theta.known,
+        "sketches": len(drawings),
+        "all_sketches": {column: _sketch_mean(sketches, column) for column in table3.MEASURED_COLUMNS},
+        "train_mean": by_name.get(table3.MEAN_ROWS["train"]),
+        "test_mean": by_name.get(table3.MEAN_ROWS["test"]),
+        "categories": {category: by_name[category] for category in categories},
+    }
+    metrics = _json_safe(metrics)
+    write_json_atomic(out_dir / "metrics.json", metrics)
+    print((out_dir / "table3.md").read_text())
+    return metrics
+
+
+def _sketch_records(
+    drawings: Sequence[Drawing], agent: Episodes, expert: Episodes, before: Episodes | None
+) -> list[dict]:
+    """One record per sketch: identity, the three policies' results and the sketch's figures."""
+    per_category: dict[str, int] = {}
+    nan = torch.full((len(drawings),), math.nan)
+    columns = {
+        "similarity": agent.similarity,
+        "mse_similarity": agent.mse_similarity,
+        "blank_mse_similarity": agent.blank_mse_similarity,
+        "reward": agent.total_reward,
+        "pixel_reward": agent.pixel_reward,
+        "theta_reward": agent.theta_reward,
+        "expert_similarity": expert.similarity,
+        "expert_reward": expert.total_reward,
+        "pretrained_similarity": nan if before is None else before.similarity,
+        "pretrained_reward": nan if before is None else before.total_reward,
+    }
+    records = []
+    for row, drawing in enumerate(drawings):
+        index = per_category.get(drawing.category, 0)
+        per_category[drawing.category] = index + 1
+        record = {"category": drawing.category, "index": index, "key_id": drawing.key_id, "row": row}
+        record.update({name: float(values[row]) for name, values in columns.items()})
+        record.update(sketch_stats(drawing))
+        records.append(record)
+    return records
+
+
+def file_stem(category: str, index: int) -> str:
+    """``<category>_<index>`` with spaces replaced, the name of a sketch's waypoint and figure files."""
+    return f"{category.replace(' ', '_')}_{index}"
+
+
+def _write_waypoints(folder: Path, sketches: Sequence[dict], agent: Episodes, canvas_size: int) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    for sketch in sketches:
+        write_json_atomic(folder / f"{file_stem(sketch['category'], sketch['index'])}.json", {
+            "canvas_size": canvas_size,
+            "category": sketch["category"],
+            "key_id": sketch["key_id"],
+            "waypoints": agent.waypoints[sketch["row"]].tolist(),
+        })
+
+
+def _write_figures(
+    out_dir: Path, sketches: Sequence[dict], agent: Episodes, categories: Sequence[str], per_sketch: bool
+) -> None:
+    """Fig. 5 per sketch (when ``per_sketch``) and the overview: the first sketch of each category."""
+    folder = out_dir / "figures"
+    folder.mkdir(parents=True, exist_ok=True)
+    panels = {}
+    for sketch in sketches:
+        row = sketch["row"]
+        reference, final, waypoints = (agent.reference[row].numpy(), agent.canvas[row].numpy(),
+                                       agent.waypoints[row].numpy())
+        if per_sketch:
+            title = f"{sketch['category']} {sketch['key_id']}: similarity {100 * sketch['similarity']:.1f}%"
+            figures.sketch_figure(folder / f"{file_stem(sketch['category'], sketch['index'])}.png",
+                                  reference, final, waypoints, title)
+        panels.setdefault(sketch["category"], (sketch["category"], reference, final, waypoints))
+    figures.overview_figure(out_dir / "overview.png", [panels[category] for category in categories])
+
+
+def _sketch_mean(sketches: Sequence[dict], column: str) -> float:
+    """Mean over all sketches (NaN skipped), in % for similarities, as in the table."""
+    values = np.array([float(sketch[column]) for sketch in sketches])
+    finite = values[np.isfinite(values)]
+    scale = 100.0 if column in table3.PERCENT_COLUMNS else 1.0
+    return scale * float(finite.mean()) if len(finite) else math.nan
+
+
+def _json_row(row: dict) -> dict:
+    return {key: value for key, value in row.items() if key != "category"}
+
+
+def _json_safe(value):
+    """NaN becomes ``null``, so ``metrics.json`` is strict JSON."""
+    if isinstance(value, dict):
+        return {key: _json_safe(item) for key, item in value.items()}
+    if isinstance(value, list):
+        return [_json_safe(item) for item in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value

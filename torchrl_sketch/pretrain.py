@@ -1,0 +1,29 @@
+"""Random-stroke pre-training of the Q-network: ``python -m torchrl_sketch.pretrain [overrides]``.
+
+Composes ``conf/pretrain.yaml`` and writes checkpoints and metrics into the Hydra run directory;
+the final checkpoint (``checkpoints/pretrain.pt``) is what Double-DQN starts from.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+from torchrl_sketch.runs import record_run, seed_everything
+from torchrl_sketch.training.pretrain import run_pretraining
+
+
+@hydra.main(config_path="../conf", config_name="pretrain", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    seed_everything(cfg.seed)
+    record_run(run_dir, OmegaConf.to_container(cfg, resolve=True), cfg.seed)
+    checkpoint = run_pretraining(cfg, run_dir)
+    print(f"pre-trained Q-network: {checkpoint}")
+
+
+if __name__ == "__main__":
+    main()
