@@ -27,7 +27,8 @@ class SketchEnv(EnvBase):
 
     **Randomizations:** at every (partial) reset each reset environment draws a reference uniformly
     from ``references`` with the environment's own ``torch.Generator`` (on its device), so
-    :meth:`set_seed` makes episodes reproducible.
+    :meth:`set_seed` makes episodes reproducible. A reset tensordict carrying
+    ``"reference_index"`` int64 ``[B]`` picks the references instead (evaluation on a fixed list).
 
     **Success Conditions:** none; the episode ends (``terminated``) after ``total_strokes`` steps.
     ``similarity = 1 - sum((C-R)^2) / sum(R^2)`` reaches 1 for a pixel-perfect copy.
@@ -67,8 +68,6 @@ class SketchEnv(EnvBase):
     PEN_UP_STAY = int(canvas.encode_action(0, 0, 0))
     """The pen-up zero move: changes nothing but the step count."""
 
-    batch_locked = True
-
     def __init__(
         self,
         references: TensorDictBase,
@@ -87,7 +86,7 @@ class SketchEnv(EnvBase):
         num_envs = _num_envs(batch_size)
         device = torch.device("cpu" if device is None else device)
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
-        if not 1 <= total_strokes:
+        if total_strokes < 1:
             raise ValueError(f"total_strokes must be >= 1, got {total_strokes}")
         if not 0 <= pixel_strokes <= total_strokes:
             raise ValueError(
@@ -108,7 +107,8 @@ class SketchEnv(EnvBase):
         self.theta = theta
         self.carry_keys = tuple(carry_keys)
         self.references = _validated_references(references, canvas_size, self.carry_keys).to(device)
-        self._reference_ink = _popcount(self.references["reference"]).to(torch.float32).clamp_min(1.0)
+        self._reference_bits = _popcount(self.references["reference"])
+        self._reference_ink = self._reference_bits.to(torch.float32).clamp_min(1.0)
         self._build_tables()
         self._make_specs()
         self._generator = torch.Generator(device=device)
@@ -121,8 +121,12 @@ class SketchEnv(EnvBase):
         size, patch, half = self.canvas_size, self.PATCH_SIZE, self.MAX_STEP
         offsets, valid = canvas.stamp_table(patch)
         moves = torch.arange(patch * patch)
-        self._move_delta = torch.stack([moves % patch - half, moves // patch - half], 1).to(self.device)
+        delta = torch.stack([moves % patch - half, moves // patch - half], 1)
+        self._num_moves = patch * patch
+        self._move_delta = torch.cat([delta, delta]).to(self.device)
         self._move_weights = torch.tensor([1, patch], device=self.device)
+        self._flat_weights = torch.tensor([1, size], device=self.device)
+        self._pixel_reward_scale = -self.similarity_scale / (size * size)
         self._move_centre = half * patch + half
         self._move_pixels = (offsets[..., 1] * size + offsets[..., 0]).to(self.device)
         self._move_valid = valid.to(self.device)
@@ -155,77 +159,88 @@ class SketchEnv(EnvBase):
     def _allocate_state(self) -> None:
         num_envs, device = self.batch_size[0], self.device
         packed = canvas.packed_size(self.canvas_size)
-        self._reference_index = torch.zeros(num_envs, dtype=torch.int64, device=device)
-        self._canvas = torch.zeros(num_envs, packed, dtype=torch.uint8, device=device)
-        self._reference = torch.zeros(num_envs, packed, dtype=torch.uint8, device=device)
-        self._pen = torch.zeros(num_envs, 2, dtype=torch.int64, device=device)
-        self._pen_down = torch.zeros(num_envs, 1, dtype=torch.bool, device=device)
-        self._step_count = torch.zeros(num_envs, 1, dtype=torch.int64, device=device)
-        self._category = torch.zeros(num_envs, 1, dtype=torch.int64, device=device)
-        self._error = torch.zeros(num_envs, dtype=torch.int64, device=device)
-        self._ink = torch.ones(num_envs, dtype=torch.float32, device=device)
-        self._carried = {key: self.references[key][self._reference_index] for key in self.carry_keys}
+        self._state = _EpisodeState()
+        state = self._state
+        state.reference_index = torch.zeros(num_envs, dtype=torch.int64, device=device)
+        state.canvas = torch.zeros(num_envs, packed, dtype=torch.uint8, device=device)
+        state.reference = torch.zeros(num_envs, packed, dtype=torch.uint8, device=device)
+        state.pen = torch.zeros(num_envs, 2, dtype=torch.int64, device=device)
+        state.pen_down = torch.zeros(num_envs, 1, dtype=torch.bool, device=device)
+        state.step_count = torch.zeros(num_envs, 1, dtype=torch.int64, device=device)
+        state.category = torch.zeros(num_envs, 1, dtype=torch.int64, device=device)
+        state.error = torch.zeros(num_envs, 1, dtype=torch.int64, device=device)
+        state.ink = torch.ones(num_envs, 1, dtype=torch.float32, device=device)
+        state.carried = {key: self.references[key][state.reference_index] for key in self.carry_keys}
 
     def _set_seed(self, seed: int | None) -> None:
         self._generator.manual_seed(int(seed) if seed is not None else 0)
 
+    @property
+    def reference_index(self) -> torch.Tensor:
+        """Row of ``references`` each environment is drawing, int64 ``[B]``."""
+        return self._state.reference_index
+
     # ------------------------------------------------------------------------------------ reset
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         """Start new episodes (pen up at the reference's start, blank canvas) where ``"_reset"`` is set."""
-        num_envs = self.batch_size[0]
-        drawn = torch.randint(
-            len(self.references), (num_envs,), generator=self._generator, device=self.device
-        )
+        num_envs, state, references = self.batch_size[0], self._state, self.references
+        chosen = None if tensordict is None else tensordict.get("reference_index", None)
+        if chosen is None:
+            drawn = torch.randint(len(references), (num_envs,), generator=self._generator, device=self.device)
+        else:
+            drawn = chosen.reshape(num_envs).to(self.device, torch.int64)
+            if int(drawn.min()) < 0 or int(drawn.max()) >= len(references):
+                raise IndexError(
+                    f"reference_index values must lie in [0, {len(references)}), "
+                    f"got [{int(drawn.min())}, {int(drawn.max())}]"
+                )
         reset = None if tensordict is None else tensordict.get("_reset", None)
         if reset is None:
             mask = torch.ones(num_envs, dtype=torch.bool, device=self.device)
         else:
             mask = reset.reshape(num_envs).to(self.device)
         column = mask.unsqueeze(1)
-        index = torch.where(mask, drawn, self._reference_index)
-        self._reference_index = index
-        references = self.references
-        self._canvas = torch.where(column, 0, self._canvas).to(torch.uint8)
-        self._reference = references["reference"][index]
-        self._pen = torch.where(column, references["start"][index], self._pen)
-        self._pen_down = self._pen_down & ~column
-        self._step_count = torch.where(column, 0, self._step_count)
-        self._category = references["category"][index].unsqueeze(1)
-        self._ink = self._reference_ink[index]
-        blank_error = self._ink.to(torch.int64)
-        self._error = torch.where(mask, _popcount(self._reference), self._error)
-        del blank_error
-        self._carried = {key: references[key][index] for key in self.carry_keys}
+        index = torch.where(mask, drawn, state.reference_index)
+        state.reference_index = index
+        state.canvas = torch.where(column, 0, state.canvas)
+        state.reference = references["reference"][index]
+        state.pen = torch.where(column, references["start"][index], state.pen)
+        state.pen_down = state.pen_down & ~column
+        state.step_count = torch.where(column, 0, state.step_count)
+        state.category = references["category"][index].unsqueeze(1)
+        state.ink = self._reference_ink[index].unsqueeze(1)
+        state.error = torch.where(column, self._reference_bits[index].unsqueeze(1), state.error)
+        state.carried = {key: references[key][index] for key in self.carry_keys}
         false = torch.zeros(num_envs, 1, dtype=torch.bool, device=self.device)
         return self._observation({"done": false, "terminated": false.clone(), "truncated": false.clone()})
 
     # ------------------------------------------------------------------------------------- step
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        state = self._state
         action = tensordict.get("action").reshape(-1)
-        moves = self.PATCH_SIZE * self.PATCH_SIZE
-        pen_down = action >= moves
-        old = self._pen
-        new = (old + self._move_delta[action % moves]).clamp_(0, self.canvas_size - 1)
+        pen_down = (action >= self._num_moves).unsqueeze(1)
+        old = state.pen
+        new = (old + self._move_delta.index_select(0, action)).clamp_(0, self.canvas_size - 1)
         made = new - old
-        made_move = (made * self._move_weights).sum(1) + self._move_centre
-        drawn = self._move_valid[made_move] & pen_down.unsqueeze(1)
-        pixels = (old[:, 1:] * self.canvas_size + old[:, :1]) + self._move_pixels[made_move]
+        made_move = (made * self._move_weights).sum(1).add_(self._move_centre)
+        pixels = (old * self._flat_weights).sum(1, keepdim=True) + self._move_pixels.index_select(0, made_move)
         byte = pixels >> 3
-        bit = self._bit_values[pixels & 7]
-        fresh = ((self._canvas.gather(1, byte) & bit) == 0) & drawn
-        on_reference = (self._reference.gather(1, byte) & bit) != 0
-        fresh_count = fresh.sum(1)
-        delta = fresh_count - 2 * (fresh & on_reference).sum(1)
-        new_canvas = self._canvas.clone()
+        bit = self._bit_values.take(pixels & 7)
+        fresh = (state.canvas.gather(1, byte) & bit) == 0
+        fresh &= self._move_valid.index_select(0, made_move)
+        fresh &= pen_down
+        on_reference = ((state.reference.gather(1, byte) & bit) != 0) & fresh
+        delta = fresh.sum(1, keepdim=True) - 2 * on_reference.sum(1, keepdim=True)
+        new_canvas = state.canvas.clone()
         new_canvas.scatter_add_(1, byte, bit * fresh)
-        self._canvas = new_canvas
-        self._error = self._error + delta
-        self._pen = new
-        self._pen_down = pen_down.unsqueeze(1)
-        step = self._step_count
-        self._step_count = step + 1
+        state.canvas = new_canvas
+        state.error = state.error + delta
+        state.pen = new
+        state.pen_down = pen_down
+        step = state.step_count
+        state.step_count = step + 1
         reward = self._reward(step, delta, made)
-        done = self._step_count >= self.total_strokes
+        done = state.step_count >= self.total_strokes
         return self._observation(
             {"reward": reward, "done": done, "terminated": done.clone(), "truncated": torch.zeros_like(done)}
         )
@@ -233,33 +248,52 @@ class SketchEnv(EnvBase):
     def _reward(self, step: torch.Tensor, delta: torch.Tensor, made: torch.Tensor) -> torch.Tensor:
         """Eq. 4-6: similarity gain minus the slow-move penalty, then the classifier's Theta."""
         slow = (made.abs() < self.slow_threshold).all(1, keepdim=True)
-        pixel_scale = -self.similarity_scale / (self.canvas_size * self.canvas_size)
-        reward = (delta.unsqueeze(1) * pixel_scale - slow * self.step_penalty).to(torch.float32)
+        reward = delta * self._pixel_reward_scale - slow * self.step_penalty
         if self.pixel_strokes < self.total_strokes:
             classifier_phase = step >= self.pixel_strokes
             if bool(classifier_phase.any()):
-                theta = self.theta(self._canvas, self._category.squeeze(1))
-                theta = torch.as_tensor(theta, device=self.device).to(torch.float32).reshape(-1, 1)
+                with torch.no_grad():
+                    theta = self.theta(self._state.canvas, self._state.category.squeeze(1))
+                theta = torch.as_tensor(theta, device=self.device).to(torch.float32)
+                if theta.numel() != self.batch_size[0]:
+                    raise ValueError(f"theta must return one value per environment [{self.batch_size[0]}], got {list(theta.shape)}")
+                theta = theta.reshape(-1, 1)
                 reward = torch.where(classifier_phase, theta, reward)
-        return reward
+        return reward.to(torch.float32)
 
     def _observation(self, extra: dict[str, torch.Tensor]) -> TensorDict:
-        similarity = (1.0 - self._error / self._ink).unsqueeze(1)
-        return TensorDict(
-            {
-                "canvas": self._canvas,
-                "reference": self._reference,
-                "pen": self._pen,
-                "pen_down": self._pen_down,
-                "step_count": self._step_count,
-                "category": self._category,
-                "similarity": similarity,
-                **self._carried,
-                **extra,
-            },
-            batch_size=self.batch_size,
-            device=self.device,
-        )
+        """The output TensorDict; its tensors are fresh or never modified again, so safe to keep."""
+        state = self._state
+        source = {
+            "canvas": state.canvas,
+            "reference": state.reference,
+            "pen": state.pen,
+            "pen_down": state.pen_down,
+            "step_count": state.step_count,
+            "category": state.category,
+            "similarity": 1.0 - state.error / state.ink,
+            **state.carried,
+            **extra,
+        }
+        # Every tensor is already on the env's device with batch shape [B]: skip the per-key checks.
+        return TensorDict._new_unsafe(source, batch_size=self.batch_size, device=self.device)
+
+
+class _EpisodeState:
+    """The batched episode tensors; a plain object, so updates skip ``nn.Module.__setattr__``."""
+
+    __slots__ = (
+        "reference_index",
+        "canvas",
+        "reference",
+        "pen",
+        "pen_down",
+        "step_count",
+        "category",
+        "error",
+        "ink",
+        "carried",
+    )
 
 
 def _num_envs(batch_size: int | Sequence[int]) -> int:

@@ -1,0 +1,254 @@
+"""SketchEnv: specs, rewards of Eq. 4-6, pen geometry, batching, resets, seeding, observation streams."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import gymnasium
+import numpy as np
+import pytest
+import torch
+from gymnasium.utils.env_checker import check_env
+from tensordict import TensorDict
+from torchrl.envs.utils import check_env_specs
+
+from torchrl_sketch import canvas
+from torchrl_sketch.data import PAPER_CATEGORIES, build_references, load_category
+from torchrl_sketch.envs import GYM_ID, SketchEnv, expand_observation
+
+torch.set_num_threads(1)
+M = canvas.CANVAS_SIZE
+PIXEL_SCALE = 1000.0 / (M * M)
+
+
+def real_references(categories=("book", "hammer", "sun"), per_category=3) -> TensorDict:
+    drawings = [d for c in categories for d in load_category(None, c, limit=per_category)]
+    return build_references(drawings, PAPER_CATEGORIES)
+
+
+def line_references(points, start=None) -> TensorDict:
+    """One reference: a polyline of integer canvas points, the pen starting at its first point."""
+    strokes = [np.asarray(points, dtype=np.int64)]
+    image = torch.from_numpy(canvas.rasterize_strokes(strokes))
+    first = strokes[0][0] if start is None else np.asarray(start)
+    return TensorDict(
+        reference=canvas.pack_canvas(image)[None],
+        start=torch.tensor([first.tolist()]),
+        category=torch.tensor([0]),
+        batch_size=[1],
+    )
+
+
+def ink_fraction(canvas_packed: torch.Tensor, category: torch.Tensor) -> torch.Tensor:
+    """A real Theta in [0, 1]: the fraction of inked pixels."""
+    return canvas.unpack_canvas(canvas_packed).float().mean((-2, -1))
+
+
+def step(env: SketchEnv, td: TensorDict, action) -> tuple[TensorDict, TensorDict]:
+    td.set("action", torch.as_tensor(action, dtype=torch.int64).reshape(env.batch_size))
+    return env.step_and_maybe_reset(td)
+
+
+def act(dx: int, dy: int, pen_down: int) -> int:
+    return int(canvas.encode_action(dx, dy, pen_down))
+
+
+def test_check_env_specs_pixel_and_classifier_phases():
+    references = real_references()
+    check_env_specs(SketchEnv(references, 4, pixel_strokes=12, total_strokes=12, seed=0))
+    check_env_specs(SketchEnv(references, 4, pixel_strokes=5, total_strokes=12, theta=ink_fraction, seed=0))
+
+
+def test_invalid_configuration_is_rejected():
+    references = real_references()
+    with pytest.raises(ValueError, match="theta is None"):
+        SketchEnv(references, 2, pixel_strokes=100, total_strokes=150)
+    with pytest.raises(ValueError, match="pixel_strokes"):
+        SketchEnv(references, 2, pixel_strokes=151, total_strokes=150)
+    with pytest.raises(KeyError, match="start"):
+        SketchEnv(references.exclude("start"), 2, pixel_strokes=10, total_strokes=10)
+    bad = references.clone()
+    bad["start"][1] = torch.tensor([M, 3])
+    with pytest.raises(ValueError, match=r"\[1\]"):
+        SketchEnv(bad, 2, pixel_strokes=10, total_strokes=10)
+
+
+def test_stroke_over_reference_pays_similarity_gain():
+    env = SketchEnv(line_references([(20, 40), (60, 40)]), 1, pixel_strokes=10, total_strokes=10, seed=0)
+    td = env.reset()
+    assert td["similarity"].item() == 0.0
+    data, td = step(env, td, act(5, 0, 1))
+    # six new pixels (20..25, 40), all on the 41-pixel reference line; |dx| = 5 is not slow
+    assert data["next", "reward"].item() == pytest.approx(6 * PIXEL_SCALE, abs=1e-6)
+    assert data["next", "similarity"].item() == pytest.approx(6 / 41)
+    data, td = step(env, td, act(4, 0, 1))
+    # five pixels, the first (25, 40) already inked: four new; |dx| = 4 < 5 is slow
+    assert data["next", "reward"].item() == pytest.approx(4 * PIXEL_SCALE - 0.02, abs=1e-6)
+
+
+def test_ink_off_reference_and_pen_up_moves():
+    env = SketchEnv(line_references([(20, 40), (60, 40)]), 1, pixel_strokes=10, total_strokes=10, seed=0)
+    td = env.reset()
+    data, td = step(env, td, act(0, 3, 1))
+    # (20, 40) is on the line (-1), (20, 41..43) are not (+3): error grows by 2, and the move is slow
+    assert data["next", "reward"].item() == pytest.approx(-2 * PIXEL_SCALE - 0.02, abs=1e-6)
+    data, td = step(env, td, act(0, 0, 0))
+    assert data["next", "reward"].item() == pytest.approx(-0.02)
+    data, td = step(env, td, act(5, -5, 0))
+    assert data["next", "reward"].item() == 0.0
+    assert td["pen"].tolist() == [[25, 38]]
+
+
+def test_classifier_phase_pays_theta_of_the_new_canvas():
+    env = SketchEnv(real_references(), 3, pixel_strokes=2, total_strokes=4, theta=ink_fraction, seed=1)
+    td = env.reset()
+    for k in range(4):
+        data, td = step(env, td, torch.full((3,), act(5, 5, 1)))
+        reward, after = data["next", "reward"], data["next"]
+        if k < 2:
+            assert not torch.allclose(reward.squeeze(1), ink_fraction(after["canvas"], None))
+        else:
+            assert torch.allclose(reward.squeeze(1), ink_fraction(after["canvas"], None))
+    assert data["next", "terminated"].all() and data["next", "done"].all()
+    assert (td["step_count"] == 0).all(), "the episode restarts after total_strokes steps"
+
+
+def test_every_action_moves_and_inks_as_documented():
+    centre = (40, 40)
+    env = SketchEnv(line_references([centre, (41, 41)]), canvas.NUM_ACTIONS, pixel_strokes=1, total_strokes=1)
+    data = env.step(env.reset().set("action", torch.arange(canvas.NUM_ACTIONS)))
+    actions = torch.arange(canvas.NUM_ACTIONS)
+    dx, dy, pen_down = canvas.decode_action(actions)
+    assert torch.equal(data["next", "pen"], torch.stack([40 + dx, 40 + dy], 1))
+    assert torch.equal(data["next", "pen_down"].squeeze(1), pen_down.bool())
+    drawn = canvas.unpack_canvas(data["next", "canvas"]).numpy()
+    for action in range(canvas.NUM_ACTIONS):
+        expected = np.zeros((M, M), np.uint8)
+        if pen_down[action]:
+            cv2.line(expected, centre, (40 + int(dx[action]), 40 + int(dy[action])), 1, 1, cv2.LINE_8)
+        assert np.array_equal(drawn[action], expected), f"action {action}"
+    right = act(3, 0, 1)
+    assert data["next", "pen"][right].tolist() == [43, 40]
+    assert np.array_equal(np.argwhere(drawn[right]), [[40, 40], [40, 41], [40, 42], [40, 43]])
+    down = act(0, 2, 1)
+    assert np.array_equal(np.argwhere(drawn[down]), [[40, 40], [41, 40], [42, 40]]), "dy > 0 goes down the rows"
+
+
+def test_targets_are_clamped_at_the_border():
+    env = SketchEnv(line_references([(1, 82), (2, 82)]), 1, pixel_strokes=5, total_strokes=5, seed=0)
+    td = env.reset()
+    data, td = step(env, td, act(-5, 5, 1))
+    assert td["pen"].tolist() == [[0, 83]]
+    image = canvas.unpack_canvas(data["next", "canvas"])[0]
+    assert image.sum() == 2 and image[82, 1] == 1 and image[83, 0] == 1
+    # the move actually made is (-1, +1): slow; (1, 82) is on the reference, (0, 83) is not
+    assert data["next", "reward"].item() == pytest.approx(-0.02)
+    data, td = step(env, td, act(-5, 5, 1))
+    assert td["pen"].tolist() == [[0, 83]] and data["next", "reward"].item() == pytest.approx(-0.02)
+
+
+def test_batched_and_single_envs_agree_step_by_step():
+    references = real_references()
+    batched = SketchEnv(references, 8, pixel_strokes=40, total_strokes=40, seed=3)
+    td = batched.reset()
+    singles = [SketchEnv(references[int(i) : int(i) + 1], 1, pixel_strokes=40, total_strokes=40) for i in batched.reference_index]
+    single_tds = [env.reset() for env in singles]
+    actions = torch.randint(canvas.NUM_ACTIONS, (30, 8), generator=torch.Generator().manual_seed(0))
+    for row in actions:
+        data, td = step(batched, td, row)
+        for i, env in enumerate(singles):
+            single_data, single_tds[i] = step(env, single_tds[i], row[i : i + 1])
+            for key in ("canvas", "pen", "pen_down", "reward", "similarity", "step_count", "category"):
+                assert torch.equal(data["next", key][i], single_data["next", key][0]), key
+
+
+def test_partial_reset_only_resets_masked_envs():
+    references = real_references()
+    env = SketchEnv(references, 6, pixel_strokes=50, total_strokes=50, seed=0)
+    td = env.reset()
+    generator = torch.Generator().manual_seed(1)
+    for _ in range(5):
+        _, td = step(env, td, torch.randint(canvas.NUM_ACTIONS, (6,), generator=generator))
+    before = td.clone()
+    mask = torch.tensor([True, False, True, False, False, False])
+    after = env.reset(td.clone().set("_reset", mask.unsqueeze(1)))
+    assert (after[~mask] == before[~mask].select(*after.keys())).all()
+    reset = after[mask]
+    assert (reset["step_count"] == 0).all() and (reset["canvas"] == 0).all() and not reset["pen_down"].any()
+    assert torch.equal(reset["pen"], references["start"][env.reference_index[mask]])
+    assert torch.equal(reset["reference"], references["reference"][env.reference_index[mask]])
+    assert (reset["similarity"] == 0).all()
+
+
+def rollout(seed: int, steps: int = 45) -> TensorDict:
+    env = SketchEnv(real_references(), 16, pixel_strokes=20, total_strokes=20, seed=seed)
+    torch.manual_seed(seed)
+    return env.rollout(steps, break_when_any_done=False)
+
+
+def test_same_seed_reproduces_everything():
+    first, second = rollout(7), rollout(7)
+    assert (first == second).all()
+    assert not torch.equal(first["reference"], rollout(8)["reference"])
+
+
+def test_incremental_similarity_matches_recomputation():
+    data = rollout(2, steps=60)["next"]
+    generated, reference = canvas.unpack_canvas(data["canvas"]), canvas.unpack_canvas(data["reference"])
+    assert torch.allclose(data["similarity"].squeeze(-1), canvas.similarity(generated, reference), atol=1e-5)
+    assert (data["similarity"] < 1).all() and (data["similarity"] > -10).all()
+
+
+def test_expand_observation_channels():
+    td = TensorDict(
+        canvas=canvas.pack_canvas(torch.eye(M, dtype=torch.uint8)).expand(2, 3, -1),
+        reference=canvas.pack_canvas(torch.ones(M, M, dtype=torch.uint8)).expand(2, 3, -1),
+        pen=torch.tensor([40, 30]).expand(2, 3, 2).clone(),
+        pen_down=torch.tensor([[[True], [False], [True]]] * 2),
+        batch_size=[2, 3],
+    )
+    td["pen"][1, 2] = torch.tensor([0, 0])
+    global_stream, local_stream = expand_observation(td)
+    assert global_stream.shape == (2, 3, 4, M, M) and global_stream.dtype == torch.float32
+    assert local_stream.shape == (2, 3, 1, 11, 11)
+    assert torch.equal(global_stream[0, 0, 0], torch.eye(M)) and (global_stream[..., 1, :, :] == 1).all()
+    assert global_stream[0, 0, 2, 20, 10].item() == pytest.approx(math.sqrt(30**2 + 10**2) / M)
+    assert global_stream[0, 0, 2, 30, 40] == 0
+    assert (global_stream[0, 0, 3] == 1).all() and (global_stream[0, 1, 3] == 0).all()
+    assert torch.equal(local_stream[0, 0, 0], torch.eye(M)[25:36, 35:46])
+    corner = local_stream[1, 2, 0]
+    assert (corner[:5] == 0).all() and (corner[:, :5] == 0).all()
+    assert torch.equal(corner[5:, 5:], torch.eye(6))
+
+
+def test_gymnasium_env_passes_the_checker_and_terminates():
+    env = gymnasium.make(GYM_ID, references=real_references(), total_strokes=8)
+    check_env(env.unwrapped)
+    observation, info = env.reset(seed=3)
+    assert observation["canvas"].shape == (M, M) and observation["canvas"].max() == 0
+    assert observation["reference"].dtype == np.uint8 and observation["reference"].max() == 1
+    for k in range(8):
+        observation, reward, terminated, truncated, info = env.step(act(5, 0, 1))
+        assert terminated == (k == 7) and not truncated
+    generated, reference = observation["canvas"].astype(int), observation["reference"].astype(int)
+    assert generated.sum() > 0 and observation["step"].tolist() == [8]
+    assert info["similarity"] == pytest.approx(1 - ((generated - reference) ** 2).sum() / reference.sum())
+
+
+def test_gymnasium_default_loads_the_paper_categories():
+    env = gymnasium.make(GYM_ID, train_size=8)
+    references = env.unwrapped.env.references
+    assert sorted(references["category"].tolist()) == list(range(8))
+
+
+def test_reset_can_pick_the_references():
+    references = real_references()
+    env = SketchEnv(references, 3, pixel_strokes=10, total_strokes=10, seed=0)
+    chosen = torch.tensor([4, 0, 8])
+    td = env.reset(TensorDict(reference_index=chosen, batch_size=[3]))
+    assert torch.equal(env.reference_index, chosen)
+    assert torch.equal(td["reference"], references["reference"][chosen])
+    assert torch.equal(td["pen"], references["start"][chosen])
+    with pytest.raises(IndexError, match="reference_index"):
+        env.reset(TensorDict(reference_index=torch.tensor([0, 1, 9]), batch_size=[3]))
