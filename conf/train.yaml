@@ -24,6 +24,12 @@ stages:
 optim:
   lr: 1.0e-6         # Double-DQN learning rate (Table 2)
 
+collector:           # TorchRL Collector over the batched SketchEnv (Double-DQN stage)
+  num_envs: 16               # parallel environments in one SketchEnv (a tensor batch, no processes)
+  frames_per_batch: 128      # transitions per collector batch (num_envs x 8 steps)
+  init_random_frames: 0      # the network starts pre-trained, so no purely random warm-up
+  num_workers: 0             # >0: TorchRL's multi-process collector with that many worker processes
+
 logger:
   backend: csv       # csv | tensorboard | "" (none)
   log_interval: 1    # collector batches between metric rows

@@ -18,15 +18,16 @@ pretrain:
     heldout_references: 8
     sketches_per_category: 1
     read_per_category: 40
-dqn:
+collector:
   num_envs: 4
+  frames_per_batch: 32
+dqn:
   pixel_strokes: 12
   total_strokes: 16
   max_total_strokes: 256
   buffer_size: 256
   batch_size: 16
   target_update: 20
-  frames_per_batch: 32
   updates_per_batch: 4
   checkpoint_interval: 16
 eval:

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import torch
 import tqdm
+from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector
@@ -28,30 +29,21 @@ from torchrl_sketch.training.common import make_logger, training_references
 
 
 def make_env(cfg: DictConfig, references, theta, device: torch.device, seed: int) -> SketchEnv:
-    """The batched training environment: Double-DQN's pixel and Theta reward phases."""
-    return SketchEnv(
-        references,
-        batch_size=cfg.dqn.num_envs,
-        device=device,
-        pixel_strokes=cfg.dqn.pixel_strokes,
-        total_strokes=cfg.dqn.total_strokes,
-        similarity_scale=cfg.env.similarity_scale,
-        step_penalty=cfg.env.step_penalty,
-        slow_threshold=cfg.env.slow_threshold,
-        theta=theta,
-        seed=seed,
-    )
+    """The batched training environment of ``conf/env``: Double-DQN's pixel and Theta reward phases."""
+    return instantiate(cfg.env, references=references, theta=theta, device=device, seed=seed)
 
 
 class _EnvFactory:
-    """Picklable constructor, so TorchRL's multi-process collectors can build the env in each worker."""
+    """Picklable constructor, so TorchRL's multi-process collectors can build the env in each worker.
+
+    Worker processes run their environment with one torch thread (the collector's default).
+    """
 
     def __init__(self, cfg: DictConfig, references, categories: list[str], classifier_path: Path, seed: int):
         self.cfg, self.references, self.categories = cfg, references, categories
         self.classifier_path, self.seed = classifier_path, seed
 
     def __call__(self) -> SketchEnv:
-        torch.set_num_threads(1)
         device = torch.device(self.cfg.device)
         theta = load_classifier_reward(self.classifier_path, env_categories=self.categories, device=device)
         return make_env(self.cfg, self.references, theta, device, self.seed)
@@ -67,14 +59,13 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
     actor = (load_agent(pretrained, device, bf16=cfg.dqn.bf16).train() if pretrained is not None
              else make_qvalue_actor(device=device, bf16=cfg.dqn.bf16))
     make_env_fn = _EnvFactory(cfg, references, categories, classifier_path, cfg.seed)
-    probe_env = make_env_fn() if cfg.dqn.num_workers == 0 else None
-    action_spec = (probe_env or make_env(cfg, references, None, device, cfg.seed)).action_spec
-    exploration = EGreedyModule(action_spec, eps_init=cfg.dqn.epsilon, eps_end=cfg.dqn.epsilon, annealing_num_steps=1)
+    env = make_env_fn()
+    exploration = EGreedyModule(env.action_spec, eps_init=cfg.dqn.epsilon, eps_end=cfg.dqn.epsilon, annealing_num_steps=1)
     policy = TensorDictSequential(actor, exploration)
 
     # ---- loss, target network and optimiser
     loss_module = DQNLoss(actor, loss_function=cfg.dqn.loss_function, delay_value=True, double_dqn=True,
-                          action_space=action_spec)
+                          action_space=env.action_spec)
     loss_module.make_value_estimator(gamma=cfg.dqn.gamma)
     target_updater = HardUpdate(loss_module, value_network_update_interval=cfg.dqn.target_update)
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.optim.lr)
@@ -103,13 +94,15 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
     remaining = cfg.dqn.max_total_strokes - frames
     if remaining <= 0:
         return checkpoint_path
+    workers = cfg.collector.num_workers
     collector = Collector(
-        create_env_fn=probe_env if probe_env is not None else make_env_fn,
+        create_env_fn=make_env_fn if workers else env,
         policy=policy,
-        frames_per_batch=cfg.dqn.frames_per_batch,
-        total_frames=remaining - remaining % cfg.dqn.frames_per_batch,
-        init_random_frames=max(cfg.dqn.init_random_frames - frames, 0),
-        num_collectors=cfg.dqn.num_workers or None,
+        frames_per_batch=cfg.collector.frames_per_batch,
+        total_frames=remaining - remaining % cfg.collector.frames_per_batch,
+        init_random_frames=max(cfg.collector.init_random_frames - frames, 0),
+        num_collectors=workers or None,
+        backend_options={"num_threads": cfg.threads} if workers else None,
         device=device,
     )
     collector.set_seed(cfg.seed + frames)

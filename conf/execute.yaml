@@ -1,0 +1,22 @@
+# TEO draws a sketch (Section 4.3 and 5 of the paper):
+#   python -m torchrl_sketch.execute [robot=sapien|kinematic] [sketch.category="wine bottle"] [sketch.index=0]
+#   python -m torchrl_sketch.execute waypoints=path/to/waypoints.json   # {"canvas_size": 84, "waypoints": [[x, y, pen_down], ...]}
+# Outputs go to the Hydra run directory (override with hydra.run.dir=DIR).
+defaults:
+  - data: quickdraw
+  - robot: sapien
+  - _self_
+
+sketch:
+  category: wine bottle   # a Quick, Draw! category under data.root
+  index: 0                # drawing index in the category file (file order)
+policy: expert            # waypoint source: expert = canvas.trace_waypoints of the reference
+max_moves: 150            # the agent's total_strokes (Table 2 / SketchEnv)
+waypoints: null           # a waypoints.json file replaces sketch + policy
+threads: 1                # torch.set_num_threads (small batched tensors: one thread is fastest)
+
+hydra:
+  run:
+    dir: outputs/execute/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  job:
+    chdir: false

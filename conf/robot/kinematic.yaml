@@ -1,0 +1,38 @@
+# TEO's right arm, IK only (no simulation): the executed sketch is the forward kinematics of the IK solution.
+name: kinematic
+simulate: false
+urdf: robots/teo/teo.urdf     # relative to the repository root
+
+# Whiteboard in TEO's root frame RootWaist (X forward, Y left, Z up; 0.845 m above the floor).
+# The paper gives no board pose: this one lies inside the arm's reachable patch with the marker
+# within 20 deg of the normal (robots/teo/README.md): 0.60 m in front of the pelvis axis, 0.40 m to
+# the right (in front of the right shoulder, y = -0.347), centre 1.05 m above the floor.
+board:
+  centre: [0.60, -0.40, 0.205]  # centre of the drawing area on the drawn surface (m)
+  normal: [-1.0, 0.0, 0.0]      # out of the drawn face, towards the robot
+  up: [0.0, 0.0, 1.0]           # canvas up; canvas right = up x normal = -Y (robot's right)
+  size: [0.60, 0.45]            # board width, height (m)
+  thickness: 0.02
+
+# Robot cartesian gridmap (Eq. 7): cells l1 x l1 x l2.
+gridmap:
+  cell_size: 0.003   # l1, metres per canvas pixel: the 84 px canvas spans 0.252 m
+  pen_lift: 0.02     # l2, marker lifted this far off the surface for pen-up moves
+
+ik:
+  max_tilt_deg: 20.0        # marker axis within this cone around the board normal (free inside)
+  position_tolerance: 0.001 # m; a target missed by more is unreachable
+  tilt_tolerance_deg: 0.5
+  iterations: 40
+  sweeps: 4
+  damping: 0.01
+  max_step_rad: 0.3
+  posture_gain: 0.5         # null-space pull towards the seed / the path neighbours
+  smoothing_iterations: 10  # final passes that even out joint steps along the path
+  tilt_weight: 0.3
+  seed_restarts: 16
+  seed: 0
+  on_unreachable: raise     # raise | warn
+
+ink_threshold: 0.002  # m: tip height above the surface that still inks
+image_size: 512       # side of the high-resolution executed-sketch image
