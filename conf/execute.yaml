@@ -10,7 +10,8 @@ defaults:
 sketch:
   category: wine bottle   # a Quick, Draw! category under data.root
   index: 0                # drawing index in the category file (file order)
-policy: expert            # waypoint source: expert = canvas.trace_waypoints of the reference
+policy: agent             # waypoint source: agent = the greedy trained agent; expert = the reference's own strokes
+checkpoint: checkpoints/agent_dqn.pt   # the agent (relative to the repository root)
 max_moves: 150            # the agent's total_strokes (Table 2 / SketchEnv)
 waypoints: null           # a waypoints.json file replaces sketch + policy
 threads: 1                # torch.set_num_threads (small batched tensors: one thread is fastest)

@@ -22,21 +22,40 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_sketch import canvas as cv
+from torchrl_sketch.data import Drawing, build_references, drawing_to_canvas, load_category, rasterize
+from torchrl_sketch.evaluation.figures import sketch_figure
+from torchrl_sketch.runs import REPO_ROOT, record_run
 from torchrl_sketch.robot.gridmap import Gridmap, Whiteboard, pen_path
 from torchrl_sketch.robot.kinematics import IKConfig, IKResult, TeoArm, solve_path
 
 log = logging.getLogger(__name__)
-REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
 # ------------------------------------------------------------------------------ waypoint sources
-def expert_waypoints(strokes: list[np.ndarray], max_moves: int) -> np.ndarray:
+def agent_waypoints(drawing: Drawing, cfg: DictConfig) -> np.ndarray:
+    """The greedy agent's pen positions while it redraws ``drawing`` for ``max_moves`` steps."""
+    from torchrl_sketch.envs import SketchEnv
+    from torchrl_sketch.evaluation import run_episodes
+    from torchrl_sketch.models import load_agent
+
+    references = build_references([drawing], [drawing.category], cv.CANVAS_SIZE)
+    env = SketchEnv(references, batch_size=1, pixel_strokes=cfg.max_moves, total_strokes=cfg.max_moves, seed=0)
+    return run_episodes(env, load_agent(resolve_path(cfg.checkpoint))).waypoints[0].numpy()
+
+
+def expert_waypoints(drawing: Drawing, cfg: DictConfig) -> np.ndarray:
     """The expert pen plan: ``canvas.trace_waypoints`` of the reference, cut to ``max_moves`` moves."""
-    return cv.trace_waypoints(strokes)[: max_moves + 1]
+    return cv.trace_waypoints(drawing_to_canvas(drawing, cv.CANVAS_SIZE))[: cfg.max_moves + 1]
 
 
-# A policy maps the reference's integer canvas strokes and the move budget to waypoints (x, y, pen_down).
-POLICIES: dict[str, Callable[[list[np.ndarray], int], np.ndarray]] = {"expert": expert_waypoints}
+# A policy maps the reference drawing and the run's config to waypoints (x, y, pen_down).
+POLICIES: dict[str, Callable[[Drawing, DictConfig], np.ndarray]] = {"agent": agent_waypoints, "expert": expert_waypoints}
+
+
+def resolve_path(value: str | Path) -> Path:
+    """Relative paths in the config are relative to the repository root."""
+    path = Path(value)
+    return path if path.is_absolute() else REPO_ROOT / path
 
 
 def load_waypoints_json(path: str | Path) -> tuple[int, np.ndarray]:
@@ -107,15 +126,13 @@ def kinematic_ink(tips: np.ndarray, gridmap: Gridmap, threshold: float) -> list[
     return strokes
 
 
-def reference_strokes(cfg: DictConfig) -> tuple[list[np.ndarray], str]:
-    """The reference's integer canvas strokes and a label, from ``sketch.category`` / ``sketch.index``."""
-    from torchrl_sketch.data import load_category
-
+def reference_drawing(cfg: DictConfig) -> tuple[Drawing, str]:
+    """The reference drawing and a label, from ``sketch.category`` / ``sketch.index``."""
     drawings = load_category(cfg.data.root, cfg.sketch.category, limit=cfg.sketch.index + 1)
     if len(drawings) <= cfg.sketch.index:
         raise ValueError(f"sketch.index={cfg.sketch.index} but {cfg.sketch.category!r} has only {len(drawings)} drawings")
     drawing = drawings[cfg.sketch.index]
-    return cv.fit_to_canvas(drawing.strokes, cv.CANVAS_SIZE), f"{cfg.sketch.category} #{cfg.sketch.index} ({drawing.key_id})"
+    return drawing, f"{cfg.sketch.category} #{cfg.sketch.index} ({drawing.key_id})"
 
 
 # ------------------------------------------------------------------------------------- the run
@@ -131,9 +148,9 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
     else:
         if cfg.policy not in POLICIES:
             raise ValueError(f"unknown policy {cfg.policy!r}; available: {', '.join(POLICIES)}")
-        strokes, label = reference_strokes(cfg)
-        size, reference = cv.CANVAS_SIZE, cv.rasterize_strokes(strokes, cv.CANVAS_SIZE)
-        waypoints = POLICIES[cfg.policy](strokes, cfg.max_moves)
+        drawing, label = reference_drawing(cfg)
+        size, reference = cv.CANVAS_SIZE, rasterize(drawing, cv.CANVAS_SIZE)
+        waypoints = POLICIES[cfg.policy](drawing, cfg)
     commanded = commanded_canvas(waypoints, size)
     gridmap = make_gridmap(cfg.robot, size)
     arm = TeoArm(REPO_ROOT / cfg.robot.urdf)
@@ -189,7 +206,7 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
 
     imageio.imwrite(out_dir / "executed_84.png", (255 * (1 - executed)).astype(np.uint8))
     imageio.imwrite(out_dir / f"executed_{image.shape[0]}.png", 255 - image)
-    outputs.plot_waypoints(reference, commanded, waypoints, out_dir / "waypoints.png", title=label)
+    sketch_figure(out_dir / "waypoints.png", reference, commanded, waypoints, f"{label}: {cfg.policy if not cfg.waypoints else 'waypoints'}")
     outputs.write_svg(waypoints, out_dir / "strokes.svg", size, gridmap.cell_size)
     outputs.write_end_effector_csv(out_dir / "end_effector_path.csv", states, targets, reached, gridmap)
     outputs.write_joint_csv(out_dir / "joint_trajectory.csv", ik.q.numpy(), arm.joint_names)
@@ -203,7 +220,9 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
 def main(cfg: DictConfig) -> dict:
     from hydra.core.hydra_config import HydraConfig
 
-    return run(cfg, Path(HydraConfig.get().runtime.output_dir))
+    out_dir = Path(HydraConfig.get().runtime.output_dir)
+    record_run(out_dir, OmegaConf.to_container(cfg, resolve=True), seed=0)
+    return run(cfg, out_dir)
 
 
 if __name__ == "__main__":

@@ -1,8 +1,7 @@
 # The batched sketch environment (torchrl_sketch.envs.SketchEnv; Sec. 4.2 and Table 2 of the paper).
-# Built with hydra.utils.instantiate(cfg.env, references=..., theta=...): the references come from
+# Built with hydra.utils.instantiate(cfg.env, references=..., theta=..., batch_size=B): the references come from
 # the data group, theta (the classifier's probability of the sketch's category) from the classifier.
 _target_: torchrl_sketch.envs.SketchEnv
-batch_size: ${collector.num_envs}      # parallel environments, one tensor batch
 device: ${device}
 pixel_strokes: ${dqn.pixel_strokes}    # steps k < pixel_strokes pay the similarity gain (Eq. 5-6)
 total_strokes: ${dqn.total_strokes}    # episode length; steps after pixel_strokes pay Theta (Eq. 4)

@@ -1,4 +1,4 @@
-"""Files a robot execution leaves behind: plots, SVG strokes, CSV paths, joint trajectories, video."""
+"""Files a robot execution leaves behind: SVG strokes, CSV paths, joint trajectories, video."""
 
 from __future__ import annotations
 
@@ -7,40 +7,6 @@ from pathlib import Path
 import numpy as np
 
 from torchrl_sketch.robot.gridmap import Gridmap
-
-
-def plot_waypoints(reference: np.ndarray, canvas: np.ndarray, waypoints: np.ndarray, path: Path, title: str = "") -> None:
-    """Reference | commanded canvas | waypoints coloured purple (first) to red (last), pen-up moves dotted."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.colors import LinearSegmentedColormap
-
-    colours = LinearSegmentedColormap.from_list("purple_red", ["#6a0dad", "#ff0000"])
-    figure, axes = plt.subplots(1, 3, figsize=(10.5, 3.8))
-    for axis, image, name in zip(axes[:2], (reference, canvas), ("reference", "canvas (commanded)")):
-        axis.imshow(1 - image, cmap="gray", vmin=0, vmax=1)
-        axis.set_title(name)
-    size = reference.shape[-1]
-    axis = axes[2]
-    count = max(1, len(waypoints) - 1)
-    for k in range(1, len(waypoints)):
-        (x0, y0, _), (x1, y1, down) = waypoints[k - 1], waypoints[k]
-        axis.plot([x0, x1], [y0, y1], color=colours(k / count), linewidth=1.6 if down else 0.8, linestyle="-" if down else ":")
-    axis.scatter(waypoints[:, 0], waypoints[:, 1], c=np.arange(len(waypoints)), cmap=colours, s=6, zorder=3)
-    axis.set_xlim(-0.5, size - 0.5)
-    axis.set_ylim(size - 0.5, -0.5)
-    axis.set_aspect("equal")
-    axis.set_title(f"waypoints ({len(waypoints) - 1} moves)")
-    for axis in axes:
-        axis.set_xticks([])
-        axis.set_yticks([])
-    if title:
-        figure.suptitle(title)
-    figure.tight_layout()
-    figure.savefig(path, dpi=120)
-    plt.close(figure)
 
 
 def pen_down_strokes(waypoints: np.ndarray) -> list[np.ndarray]:

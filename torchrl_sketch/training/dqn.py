@@ -30,7 +30,7 @@ from torchrl_sketch.training.common import make_logger, training_references
 
 def make_env(cfg: DictConfig, references, theta, device: torch.device, seed: int) -> SketchEnv:
     """The batched training environment of ``conf/env``: Double-DQN's pixel and Theta reward phases."""
-    return instantiate(cfg.env, references=references, theta=theta, device=device, seed=seed)
+    return instantiate(cfg.env, references=references, theta=theta, batch_size=cfg.collector.num_envs, device=device, seed=seed)
 
 
 class _EnvFactory:
