@@ -1,0 +1,128 @@
+"""The training pipeline: configs compose, the Double-DQN target, the smoke experiment, resume after a kill."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from tensordict import TensorDict
+from torchrl.objectives import DQNLoss
+
+from torchrl_sketch import canvas
+from torchrl_sketch.envs import SketchEnv
+from torchrl_sketch.models import make_qvalue_actor
+from torchrl_sketch.runs import REPO_ROOT, load_checkpoint
+
+EXPERIMENTS = sorted(p.stem for p in (REPO_ROOT / "conf" / "experiment").glob("*.yaml"))
+
+
+def compose_train(*overrides: str):
+    with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
+        return compose(config_name="train", overrides=list(overrides))
+
+
+@pytest.mark.parametrize("experiment", EXPERIMENTS)
+def test_every_experiment_composes(experiment):
+    cfg = compose_train(f"+experiment={experiment}")
+    assert cfg.dqn.total_strokes >= cfg.dqn.pixel_strokes
+    assert cfg.stages.dqn
+
+
+def test_paper_experiment_holds_table_2():
+    cfg = compose_train("+experiment=paper")
+    assert cfg.data.canvas_size == 84 and canvas.PATCH_SIZE == 11 and canvas.NUM_ACTIONS == 242
+    assert (cfg.dqn.gamma, cfg.dqn.buffer_size, cfg.dqn.batch_size) == (0.9, 10_000, 128)
+    assert (cfg.pretrain.epochs, cfg.pretrain.max_strokes, cfg.pretrain.lr, cfg.pretrain.batch_size) == (60_000, 100, 1e-5, 128)
+    assert cfg.pretrain.total_strokes == 100
+    assert (cfg.dqn.target_update, cfg.dqn.epsilon, cfg.dqn.pixel_strokes, cfg.dqn.total_strokes) == (10_000, 0.1, 100, 150)
+    assert (cfg.dqn.max_total_strokes, cfg.optim.lr, cfg.dqn.loss_function, cfg.data.train_size) == (150_000, 1e-6, "l2", 3000)
+    assert (cfg.env.similarity_scale, cfg.env.step_penalty) == (1000.0, 0.02)
+
+
+def test_double_dqn_target_matches_a_hand_computation():
+    """DQNLoss(double_dqn=True): y = r + gamma (1 - done) Q_target(s', argmax_a Q_online(s', a))."""
+    torch.manual_seed(0)
+    blank = canvas.pack_canvas(torch.zeros(1, 84, 84, dtype=torch.bool))
+    references = TensorDict(reference=blank, start=torch.tensor([[40, 40]]), category=torch.zeros(1, dtype=torch.int64),
+                            batch_size=[1])
+    env = SketchEnv(references, batch_size=4, pixel_strokes=5, total_strokes=5, seed=0)
+    actor = make_qvalue_actor()
+    loss_module = DQNLoss(actor, loss_function="l2", delay_value=True, double_dqn=True, action_space=env.action_spec)
+    gamma = 0.9
+    loss_module.make_value_estimator(gamma=gamma)
+    with torch.no_grad():  # make the target network differ from the online one
+        loss_module.target_value_network_params.apply(lambda p: p.add_(0.05 * torch.randn_like(p)))
+
+    td = env.reset()
+    td["action"] = torch.tensor([3, 130, 200, 60])
+    td = env.step(td)
+    td["next", "reward"] = torch.tensor([[1.0], [-0.5], [0.25], [2.0]])
+    td["next", "terminated"] = td["next", "done"] = torch.tensor([[False], [True], [False], [False]])
+
+    with torch.no_grad():
+        q_online_next = actor(td["next"].clone())["action_value"]
+        with loss_module.target_value_network_params.to_module(actor):
+            q_target_next = actor(td["next"].clone())["action_value"]
+        q = actor(td.clone())["action_value"].gather(-1, td["action"][:, None]).squeeze(-1)
+    chosen = q_online_next.argmax(-1, keepdim=True)
+    target = td["next", "reward"].squeeze(-1) + gamma * (~td["next", "terminated"].squeeze(-1)) * q_target_next.gather(-1, chosen).squeeze(-1)
+    expected = (q - target).square().mean()
+    vanilla_target = td["next", "reward"].squeeze(-1) + gamma * (~td["next", "terminated"].squeeze(-1)) * q_target_next.max(-1).values
+    assert (q - vanilla_target).square().mean().item() != pytest.approx(expected.item(), rel=1e-3)
+    assert loss_module(td)["loss"].item() == pytest.approx(expected.item(), rel=1e-4)
+
+
+def run_train(run_dir: Path, *overrides: str, **popen) -> subprocess.Popen:
+    command = [sys.executable, "-m", "torchrl_sketch.train", "+experiment=smoke", f"hydra.run.dir={run_dir}", *overrides]
+    return subprocess.Popen(command, cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"}, **popen)
+
+
+def test_smoke_experiment_trains_checkpoints_and_evaluates(tmp_path):
+    process = run_train(tmp_path)
+    output, _ = process.communicate(timeout=600)
+    assert process.returncode == 0, output
+    info = json.loads((tmp_path / "run_info.json").read_text())
+    assert info["seed"] == 0 and info["versions"]["torchrl"] and "commit" in info["git"]
+    assert info["config"]["dqn"]["max_total_strokes"] == 256
+    state = load_checkpoint(tmp_path / "checkpoints" / "dqn_last.pt")
+    assert state["frames"] == 256 and state["updates"] == 256 // 32 * 4
+    assert (tmp_path / "checkpoints" / "pretrain.pt").is_file()
+    with open(tmp_path / "eval" / "table3.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [row["category"] for row in rows] == ["book", "whale", "dog", "train mean", "test mean"]
+    assert all(0.0 <= float(row["mse_similarity"]) <= 100.0 for row in rows)
+    assert list((tmp_path / "eval" / "waypoints").glob("*.json"))
+    losses = (tmp_path / "logs" / "dqn" / "scalars" / "train" / "loss.csv").read_text().split()
+    assert len(losses) == 256 // 32
+
+
+def test_killed_run_resumes_from_its_last_checkpoint_with_the_same_step_count(tmp_path):
+    overrides = ("dqn.max_total_strokes=2048", "dqn.checkpoint_interval=8", "stages.evaluate=false")
+    process = run_train(tmp_path, *overrides, start_new_session=True)
+    checkpoint = tmp_path / "checkpoints" / "dqn_last.pt"
+    deadline = time.monotonic() + 300
+    while not checkpoint.is_file() and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert checkpoint.is_file(), process.communicate()[0]
+    os.killpg(process.pid, signal.SIGKILL)
+    process.wait()
+    killed_at = load_checkpoint(checkpoint)
+    assert 0 < killed_at["frames"] < 2048
+
+    resumed = run_train(tmp_path, *overrides, "resume=true")
+    output, _ = resumed.communicate(timeout=600)
+    assert resumed.returncode == 0, output
+    assert f"resumed {checkpoint} at {killed_at['frames']} frames, {killed_at['updates']} updates" in output
+    final = load_checkpoint(checkpoint)
+    assert final["frames"] == 2048
+    assert final["updates"] == 2048 // 32 * 4
