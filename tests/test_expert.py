@@ -15,6 +15,7 @@ from torchrl_sketch.training.expert import (
     expert_actions,
     expert_plan,
     expert_policy,
+    expert_samples,
     plan_length,
     with_expert_actions,
 )
@@ -80,3 +81,16 @@ def test_expert_policy_follows_partial_resets():
     steps = data["step_count"].squeeze(-1)
     assert torch.equal(data["action"], plans.gather(-1, steps.unsqueeze(-1)).squeeze(-1))
     assert (steps[:, 60] == 0).all()
+
+
+def test_demonstrations_pair_each_observation_with_the_expert_action():
+    drawings = load_category(None, "hammer", limit=3)
+    references = with_expert_actions(build_references(drawings, PAPER_CATEGORIES), drawings, 40)
+    samples = expert_samples(references, 40)
+    assert samples.batch_size == torch.Size([3 * 40])
+    assert torch.equal(samples["action"], references[EXPERT_KEY].reshape(-1))
+    assert torch.equal(samples["step_count"].reshape(3, 40), torch.arange(40).expand(3, 40))
+    assert torch.equal(samples["reference"].reshape(3, 40, -1)[:, 0], references["reference"])
+    first = samples.reshape(3, 40)[:, 0]
+    assert not first["canvas"].any() and torch.equal(first["pen"], references["start"])
+

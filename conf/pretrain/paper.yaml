@@ -1,4 +1,5 @@
 # Random-stroke supervised pre-training of the Q-network (Section 4.2, Table 2 "Pre-training").
+source: random_strokes      # random_strokes (the paper) | expert: the expert tracer's demonstrations on train sketches
 epochs: 60000               # 60e3 epochs; one epoch = one Adam step on batch_size samples
 batch_size: 128
 lr: 1.0e-5

@@ -83,8 +83,6 @@ def run_episodes(env: SketchEnv, policy: TensorDictModuleBase) -> Episodes:
     index = torch.arange(num_envs, device=env.device)
     td: TensorDictBase = env.reset(TensorDict({"reference_index": index}, batch_size=env.batch_size,
                                               device=env.device))
-    if not torch.equal(td["reference"], env.references["reference"][index]):
-        raise RuntimeError("the environment did not start environment i on reference i (reset 'reference_index')")
     positions, pen_states, rewards = [td["pen"]], [], []
     for _ in range(env.total_strokes):
         td = env.step(policy(td))

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
 
 from torchrl_sketch import canvas
@@ -82,3 +82,25 @@ class ExpertActor(torch.nn.Module):
 def expert_policy() -> TensorDictModule:
     """Policy for ``env.rollout`` reading ``"expert_actions"`` and ``"step_count"``, writing ``"action"``."""
     return TensorDictModule(ExpertActor(), in_keys=[EXPERT_KEY, "step_count"], out_keys=["action"])
+
+
+@torch.no_grad()
+def expert_samples(references: TensorDictBase, total_strokes: int) -> TensorDict:
+    """Demonstrations: ``(observation, expert action)`` pairs of the expert retracing each reference.
+
+    ``references`` must carry ``"expert_actions"``. Every reference is redrawn once, in one batched
+    environment for ``total_strokes`` steps, including the pen-up stays once a plan has ended (the
+    expert's answer to a finished sketch). The keys are those of the
+    random-stroke samples (:data:`torchrl_sketch.training.random_strokes.SAMPLE_KEYS`), so both feed
+    the same supervised pre-training.
+    """
+    from torchrl_sketch.training.random_strokes import SAMPLE_KEYS
+
+    count = len(references)
+    env = SketchEnv(references, batch_size=count, device=references.device, pixel_strokes=total_strokes,
+                    total_strokes=total_strokes, carry_keys=(EXPERT_KEY,))
+    start = env.reset(TensorDict(reference_index=torch.arange(count, device=env.device), batch_size=[count],
+                                 device=env.device))
+    rollout = env.rollout(total_strokes, expert_policy(), auto_reset=False, tensordict=start)
+    return rollout.reshape(-1).select(*SAMPLE_KEYS)
+

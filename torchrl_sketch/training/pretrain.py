@@ -10,6 +10,11 @@ of ``references_per_refresh`` fresh references (about ``max_strokes / 2`` sample
 ``refresh_every`` epochs; the defaults (128 references, every 50 epochs) draw about as many samples
 as the 50 batches consume, so the data is effectively always fresh.
 
+``pretrain.source=expert`` replaces the random references by demonstrations: the expert tracer
+(:mod:`torchrl_sketch.training.expert`) redrawing ``references_per_refresh`` sketches of the
+Double-DQN train set per pool. This is not the paper's pre-training; it is the same supervised loss
+on the real sketch distribution, and the ceiling the random strokes are compared against.
+
 Reproducibility and resumption. Pool ``r`` and the batch indices drawn from it come from a generator
 seeded by ``(seed, r)`` alone, so a run resumed from a checkpoint at any epoch sees exactly the
 batches the uninterrupted run would have seen and ends with the same weights.
@@ -35,11 +40,12 @@ from torchrl.record.loggers import Logger
 from tqdm import tqdm
 
 from torchrl_sketch import canvas
-from torchrl_sketch.data import build_references, paper_test_drawings
+from torchrl_sketch.data import build_references, paper_test_drawings, paper_train_drawings
 from torchrl_sketch.envs import SketchEnv
 from torchrl_sketch.models.qnet import OBSERVATION_KEYS, QNetwork, SketchQNetwork, make_qvalue_actor
 from torchrl_sketch.runs import load_checkpoint, save_checkpoint
 from torchrl_sketch.training.common import make_logger
+from torchrl_sketch.training.expert import expert_samples, with_expert_actions
 from torchrl_sketch.training.random_strokes import StrokeStyle, random_stroke_samples
 
 LAST_CHECKPOINT = "checkpoints/pretrain_last.pt"
@@ -147,13 +153,24 @@ def evaluate(cfg: DictConfig, network: SketchQNetwork, heldout: TensorDict, refe
     }
 
 
-def _pool(cfg: DictConfig, index: int, style: StrokeStyle) -> tuple[TensorDict, torch.Tensor]:
+def demonstration_references(cfg: DictConfig) -> TensorDict:
+    """The Double-DQN train sketches with the expert's plans, for ``pretrain.source=expert``."""
+    drawings = paper_train_drawings(cfg.data.root, cfg.data.train_size, seed=cfg.data.seed,
+                                    test_fraction=cfg.data.test_fraction, categories=list(cfg.data.train_categories))
+    references = build_references(drawings, list(cfg.data.train_categories), cfg.data.canvas_size, cfg.data.margin)
+    return with_expert_actions(references, drawings, int(cfg.pretrain.total_strokes), cfg.data.canvas_size).to(cfg.device)
+
+
+def _pool(cfg: DictConfig, index: int, style: StrokeStyle, demonstrations: TensorDict | None) -> tuple[TensorDict, torch.Tensor]:
     """Pool ``index`` of fresh samples and the batch indices of the epochs it serves."""
     pretrain = cfg.pretrain
     generator = _generator(int(cfg.seed), _POOL_STREAM, index)
-    samples = random_stroke_samples(
-        int(pretrain.references_per_refresh), generator, int(pretrain.max_strokes), style, device=cfg.device
-    )
+    count = int(pretrain.references_per_refresh)
+    if demonstrations is None:
+        samples = random_stroke_samples(count, generator, int(pretrain.max_strokes), style, device=cfg.device)
+    else:
+        chosen = torch.randint(len(demonstrations), (count,), generator=generator)
+        samples = expert_samples(demonstrations[chosen.to(demonstrations.device)], int(pretrain.total_strokes))
     batches = torch.randint(len(samples), (int(pretrain.refresh_every), int(pretrain.batch_size)), generator=generator)
     return samples, batches
 
@@ -192,6 +209,9 @@ def run_pretraining(cfg: DictConfig, run_dir: Path) -> Path:
         device=device,
     )
     references, _ = evaluation_references(cfg)
+    if pretrain.source not in ("random_strokes", "expert"):
+        raise ValueError(f"pretrain.source must be 'random_strokes' or 'expert', got {pretrain.source!r}")
+    demonstrations = demonstration_references(cfg) if pretrain.source == "expert" else None
     logger = make_logger(cfg, run_dir, "pretrain")
 
     def checkpoint(path: Path, epoch: int) -> None:
@@ -215,7 +235,7 @@ def run_pretraining(cfg: DictConfig, run_dir: Path) -> Path:
     for epoch in progress:
         if epoch // refresh_every != pool_index:
             pool_index = epoch // refresh_every
-            samples, batches = _pool(cfg, pool_index, style)
+            samples, batches = _pool(cfg, pool_index, style, demonstrations)
         batch = samples[batches[epoch % refresh_every].to(samples.device)]
         loss, correct = supervised_loss(network, batch)
         optimizer.zero_grad(set_to_none=True)
