@@ -314,9 +314,13 @@ def test_real_drawing_rasterises_inside_the_margin_with_its_aspect_ratio(quickdr
 
     fitted = np.concatenate(drawing_to_canvas(drawing))
     ys, xs = np.nonzero(image)
+    offsets, valid = canvas.stamp_table()
+    dot = offsets[int(canvas.encode_action(0, 0, 0))][valid[int(canvas.encode_action(0, 0, 0))]]
+    pen = int(-dot.min()), int(dot.max())  # how far the line model inks around a point
     assert (xs.min(), xs.max(), ys.min(), ys.max()) == (
-        fitted[:, 0].min(), fitted[:, 0].max(), fitted[:, 1].min(), fitted[:, 1].max()
+        fitted[:, 0].min() - pen[0], fitted[:, 0].max() + pen[1], fitted[:, 1].min() - pen[0], fitted[:, 1].max() + pen[1]
     )
+    ys, xs = fitted[:, 1], fitted[:, 0]
     margin, last = canvas.CANVAS_MARGIN, canvas.CANVAS_SIZE - 1
     assert (ys.min(), ys.max()) == (margin, last - margin)
     assert xs.min() >= margin and xs.max() <= last - margin

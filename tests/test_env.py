@@ -74,30 +74,51 @@ def test_invalid_configuration_is_rejected():
         SketchEnv(bad, 2, pixel_strokes=10, total_strokes=10)
 
 
+def opencv_line(start, end, pad: int = 8) -> np.ndarray:
+    """The reference line model by hand: ``cv2.line`` on a larger canvas, cropped (clipped at the border)."""
+    big = np.zeros((M + 2 * pad, M + 2 * pad), np.uint8)
+    cv2.line(big, (start[0] + pad, start[1] + pad), (end[0] + pad, end[1] + pad), 1, canvas.LINE_THICKNESS, cv2.LINE_8)
+    return big[pad:-pad, pad:-pad]
+
+
+def expected_reward(before: np.ndarray, ink: np.ndarray, reference: np.ndarray, slow: bool) -> tuple[float, np.ndarray]:
+    """Eq. 5-6 by hand: the change of alpha * sum((R - C)^2) / M^2, minus P_step for a slow move."""
+    after = before | ink
+    error = lambda c: float(((reference.astype(int) - c) ** 2).sum())
+    return (error(before) - error(after)) * PIXEL_SCALE - 0.02 * slow, after
+
+
 def test_stroke_over_reference_pays_similarity_gain():
-    env = SketchEnv(line_references([(20, 40), (60, 40)]), 1, pixel_strokes=10, total_strokes=10, seed=0)
+    references = line_references([(20, 40), (60, 40)])
+    reference = canvas.unpack_canvas(references["reference"][0]).numpy()
+    env = SketchEnv(references, 1, pixel_strokes=10, total_strokes=10, seed=0)
     td = env.reset()
     assert td["similarity"].item() == 0.0
     data, td = step(env, td, act(5, 0, 1))
-    # six new pixels (20..25, 40), all on the 41-pixel reference line; |dx| = 5 is not slow
-    assert data["next", "reward"].item() == pytest.approx(6 * PIXEL_SCALE, abs=1e-6)
-    assert data["next", "similarity"].item() == pytest.approx(6 / 41)
+    reward, drawn = expected_reward(np.zeros_like(reference), opencv_line((20, 40), (25, 40)), reference, slow=False)
+    assert reward > 0, "every new pixel lies on the reference line"
+    assert data["next", "reward"].item() == pytest.approx(reward, abs=1e-5)
+    assert data["next", "similarity"].item() == pytest.approx(drawn.sum() / reference.sum())
     data, td = step(env, td, act(4, 0, 1))
-    # five pixels, the first (25, 40) already inked: four new; |dx| = 4 < 5 is slow
-    assert data["next", "reward"].item() == pytest.approx(4 * PIXEL_SCALE - 0.02, abs=1e-6)
+    reward, drawn = expected_reward(drawn, opencv_line((25, 40), (29, 40)), reference, slow=True)
+    assert data["next", "reward"].item() == pytest.approx(reward, abs=1e-5), "|dx| = 4 < 5 is slow"
+    assert np.array_equal(canvas.unpack_canvas(data["next", "canvas"][0]).numpy(), drawn)
 
 
 def test_ink_off_reference_and_pen_up_moves():
-    env = SketchEnv(line_references([(20, 40), (60, 40)]), 1, pixel_strokes=10, total_strokes=10, seed=0)
+    references = line_references([(20, 40), (60, 40)])
+    reference = canvas.unpack_canvas(references["reference"][0]).numpy()
+    env = SketchEnv(references, 1, pixel_strokes=10, total_strokes=10, seed=0)
     td = env.reset()
-    data, td = step(env, td, act(0, 3, 1))
-    # (20, 40) is on the line (-1), (20, 41..43) are not (+3): error grows by 2, and the move is slow
-    assert data["next", "reward"].item() == pytest.approx(-2 * PIXEL_SCALE - 0.02, abs=1e-6)
+    data, td = step(env, td, act(0, 5, 1))
+    reward, _ = expected_reward(np.zeros_like(reference), opencv_line((20, 40), (20, 45)), reference, slow=False)
+    assert reward < 0, "ink off the reference line raises the error"
+    assert data["next", "reward"].item() == pytest.approx(reward, abs=1e-5)
     data, td = step(env, td, act(0, 0, 0))
     assert data["next", "reward"].item() == pytest.approx(-0.02)
     data, td = step(env, td, act(5, -5, 0))
     assert data["next", "reward"].item() == 0.0
-    assert td["pen"].tolist() == [[25, 38]]
+    assert td["pen"].tolist() == [[25, 40]]
 
 
 def test_classifier_phase_pays_theta_of_the_new_canvas():
@@ -126,13 +147,15 @@ def test_every_action_moves_and_inks_as_documented():
     for action in range(canvas.NUM_ACTIONS):
         expected = np.zeros((M, M), np.uint8)
         if pen_down[action]:
-            cv2.line(expected, centre, (40 + int(dx[action]), 40 + int(dy[action])), 1, 1, cv2.LINE_8)
+            cv2.line(expected, centre, (40 + int(dx[action]), 40 + int(dy[action])), 1, canvas.LINE_THICKNESS, cv2.LINE_8)
         assert np.array_equal(drawn[action], expected), f"action {action}"
     right = act(3, 0, 1)
     assert data["next", "pen"][right].tolist() == [43, 40]
-    assert np.array_equal(np.argwhere(drawn[right]), [[40, 40], [40, 41], [40, 42], [40, 43]])
+    rows, cols = np.nonzero(drawn[right])
+    assert cols.max() > 42 and cols.min() >= 39 and rows.mean() == pytest.approx(40.0), "dx > 0 goes right"
     down = act(0, 2, 1)
-    assert np.array_equal(np.argwhere(drawn[down]), [[40, 40], [41, 40], [42, 40]]), "dy > 0 goes down the rows"
+    rows, cols = np.nonzero(drawn[down])
+    assert rows.max() > 41 and rows.min() >= 39 and cols.mean() == pytest.approx(40.0), "dy > 0 goes down the rows"
 
 
 def test_targets_are_clamped_at_the_border():
@@ -140,10 +163,11 @@ def test_targets_are_clamped_at_the_border():
     td = env.reset()
     data, td = step(env, td, act(-5, 5, 1))
     assert td["pen"].tolist() == [[0, 83]]
-    image = canvas.unpack_canvas(data["next", "canvas"])[0]
-    assert image.sum() == 2 and image[82, 1] == 1 and image[83, 0] == 1
-    # the move actually made is (-1, +1): slow; (1, 82) is on the reference, (0, 83) is not
-    assert data["next", "reward"].item() == pytest.approx(-0.02)
+    image = canvas.unpack_canvas(data["next", "canvas"])[0].numpy()
+    assert np.array_equal(image, opencv_line((1, 82), (0, 83))), "the move actually made is (-1, +1), clipped"
+    reference = canvas.unpack_canvas(env.references["reference"][0]).numpy()
+    reward, _ = expected_reward(np.zeros_like(image), image, reference, slow=True)
+    assert data["next", "reward"].item() == pytest.approx(reward, abs=1e-5)
     data, td = step(env, td, act(-5, 5, 1))
     assert td["pen"].tolist() == [[0, 83]] and data["next", "reward"].item() == pytest.approx(-0.02)
 

@@ -13,10 +13,14 @@ Conventions (decided once, documented in the README):
 * Action index order: ``action = pen_down * PATCH_SIZE**2 + (dy + MAX_STEP) * PATCH_SIZE + (dx + MAX_STEP)``,
   i.e. the 242 Q-values reshape to ``[2, PATCH_SIZE, PATCH_SIZE]`` = (pen up/down, patch row, patch
   column), aligned with the local patch image. ``pen_down = 0`` moves without drawing.
-* Line model: OpenCV ``cv2.line`` with ``LINE_8`` connectivity and integer end points, thickness
-  ``LINE_THICKNESS``. The environment stamps the exact pixel sets that ``cv2.line`` produces for each
-  of the ``PATCH_SIZE**2`` possible moves (a lookup table built from OpenCV itself), and references
-  are rasterised by splitting every segment into such moves (:func:`split_segment`).
+* Line model: OpenCV ``cv2.line`` with ``LINE_8`` connectivity, integer end points and thickness
+  ``LINE_THICKNESS`` = 2 (about 2-3 pixels wide: an empty canvas then scores about 87% on
+  ``1 - MSE`` against the paper's sketches, and a pen one pixel off a reference line still overlaps
+  it). The environment stamps the exact pixel sets that ``cv2.line`` produces for each of the
+  ``PATCH_SIZE**2`` possible moves (a lookup table built from OpenCV itself), clipped to the canvas,
+  and references are rasterised by splitting every segment into such moves
+  (:func:`split_segment`). The two agree pixel for pixel wherever a line does not touch the canvas
+  border, which references never do (``CANVAS_MARGIN``).
 * Canvases are binary: ink = 1, background = 0. Stored bit-packed (:func:`pack_canvas`), LSB first,
   pixel ``i = y * M + x`` in byte ``i // 8``, bit ``i % 8``.
 * Similarity: ``1 - sum((C - R)^2) / sum(R^2)`` (0 for an empty canvas, 1 for a perfect copy);
@@ -38,7 +42,7 @@ PATCH_SIZE = 11
 MAX_STEP = PATCH_SIZE // 2
 NUM_MOVES = PATCH_SIZE * PATCH_SIZE
 NUM_ACTIONS = 2 * NUM_MOVES
-LINE_THICKNESS = 1
+LINE_THICKNESS = 2
 CANVAS_MARGIN = 4
 
 

@@ -125,10 +125,10 @@ class SketchEnv(EnvBase):
         self._num_moves = patch * patch
         self._move_delta = torch.cat([delta, delta]).to(self.device)
         self._move_weights = torch.tensor([1, patch], device=self.device)
-        self._flat_weights = torch.tensor([1, size], device=self.device)
         self._pixel_reward_scale = -self.similarity_scale / (size * size)
         self._move_centre = half * patch + half
-        self._move_pixels = (offsets[..., 1] * size + offsets[..., 0]).to(self.device)
+        self._move_offset_x = offsets[..., 0].to(self.device)
+        self._move_offset_y = offsets[..., 1].to(self.device)
         self._move_valid = valid.to(self.device)
         self._bit_values = torch.tensor([1 << i for i in range(8)], dtype=torch.uint8, device=self.device)
 
@@ -223,11 +223,14 @@ class SketchEnv(EnvBase):
         new = (old + self._move_delta.index_select(0, action)).clamp_(0, self.canvas_size - 1)
         made = new - old
         made_move = (made * self._move_weights).sum(1).add_(self._move_centre)
-        pixels = (old * self._flat_weights).sum(1, keepdim=True) + self._move_pixels.index_select(0, made_move)
+        x = old[:, 0:1] + self._move_offset_x.index_select(0, made_move)
+        y = old[:, 1:2] + self._move_offset_y.index_select(0, made_move)
+        inside = (x >= 0) & (x < self.canvas_size) & (y >= 0) & (y < self.canvas_size)
+        pixels = torch.where(inside, y * self.canvas_size + x, 0)
         byte = pixels >> 3
         bit = self._bit_values.take(pixels & 7)
         fresh = (state.canvas.gather(1, byte) & bit) == 0
-        fresh &= self._move_valid.index_select(0, made_move)
+        fresh &= self._move_valid.index_select(0, made_move) & inside
         fresh &= pen_down
         on_reference = ((state.reference.gather(1, byte) & bit) != 0) & fresh
         delta = fresh.sum(1, keepdim=True) - 2 * on_reference.sum(1, keepdim=True)

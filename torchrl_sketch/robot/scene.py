@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from torchrl_sketch import canvas as cv
 from torchrl_sketch.robot.gridmap import Gridmap
 from torchrl_sketch.robot.kinematics import JOINT_SPEED_LIMIT, TEO_URDF, TIP_LINK
 
@@ -279,19 +280,15 @@ def rasterize_ink(strokes: list[np.ndarray], canvas_size: int, tolerance: float 
     """Binary ``[M, M]`` canvas of continuous ink polylines, in the environment's line model.
 
     Each polyline is simplified (Douglas-Peucker, ``tolerance`` pixels, under half a pixel) to its
-    corners, which are rounded to pixels and joined by LINE_8 lines: a straight pen move is inked
-    exactly as the canvas draws it, while deviations larger than the tolerance stay visible.
+    corners, which are rounded to pixels and drawn with :func:`torchrl_sketch.canvas.rasterize_strokes`:
+    a straight pen move is inked exactly as the canvas draws it, while deviations larger than the
+    tolerance stay visible.
     """
-    canvas = np.zeros((canvas_size, canvas_size), np.uint8)
+    corners = []
     for stroke in strokes:
-        corners = cv2.approxPolyDP(np.asarray(stroke, np.float32).reshape(-1, 1, 2), tolerance, False).reshape(-1, 2)
-        pixels = np.floor(corners.astype(np.float64) + 0.5).astype(np.int64)
-        pixels = np.clip(pixels, -1, canvas_size)
-        if len(pixels) == 1:
-            pixels = np.repeat(pixels, 2, axis=0)
-        for start, end in zip(pixels[:-1], pixels[1:]):
-            cv2.line(canvas, tuple(map(int, start)), tuple(map(int, end)), 1, 1, cv2.LINE_8)
-    return canvas
+        points = cv2.approxPolyDP(np.asarray(stroke, np.float32).reshape(-1, 1, 2), tolerance, False).reshape(-1, 2)
+        corners.append(np.clip(np.floor(points.astype(np.float64) + 0.5).astype(np.int64), 0, canvas_size - 1))
+    return cv.rasterize_strokes(corners, canvas_size)
 
 
 def rasterize_ink_image(strokes: list[np.ndarray], canvas_size: int, image_size: int) -> np.ndarray:
