@@ -210,3 +210,32 @@ def test_ik_solution_is_differentiable_in_the_targets(arm, gridmap):
     expected = torch.zeros_like(targets)
     expected[1, 2] = 1.0
     assert torch.allclose(gradient, expected, atol=1e-2)
+
+
+def test_execute_draws_what_the_agent_drew(tmp_path):
+    """policy=agent: the robot's commanded canvas is the agent's own final canvas in the environment."""
+    from hydra import compose, initialize_config_dir
+
+    from torchrl_sketch.data import build_references, load_category
+    from torchrl_sketch.envs import SketchEnv
+    from torchrl_sketch.evaluation import run_episodes
+    from torchrl_sketch.execute import REPO_ROOT, commanded_canvas, run
+    from torchrl_sketch.models import load_agent, make_qvalue_actor
+    from torchrl_sketch.runs import save_checkpoint
+
+    torch.manual_seed(3)
+    checkpoint = tmp_path / "agent.pt"
+    save_checkpoint(checkpoint, {"actor": make_qvalue_actor().state_dict()})
+    with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
+        cfg = compose(config_name="execute", overrides=[
+            "robot=kinematic", "policy=agent", f"checkpoint={checkpoint}", "sketch.category=triangle", "max_moves=30",
+        ])
+    metrics = run(cfg, tmp_path / "run")
+    waypoints = np.asarray(json.loads((tmp_path / "run" / "waypoints.json").read_text())["waypoints"])
+    assert metrics["moves"] == 30 and len(waypoints) == 31
+
+    drawing = load_category(None, "triangle", limit=1)[0]
+    env = SketchEnv(build_references([drawing], ["triangle"]), 1, pixel_strokes=30, total_strokes=30, seed=0)
+    episodes = run_episodes(env, load_agent(checkpoint))
+    assert np.array_equal(waypoints, episodes.waypoints[0].numpy())
+    assert np.array_equal(commanded_canvas(waypoints, 84), episodes.canvas[0].numpy())
