@@ -115,3 +115,27 @@ def test_streams_are_reused_only_for_unmodified_inputs(real_env):
     changed = network(*inputs)
     assert torch.equal(changed, SketchQNetwork(network.qnet)(*[td[key].clone() for key in OBSERVATION_KEYS]))
     assert not torch.equal(changed, first)
+
+
+def test_local_reference_adds_the_reference_patch_and_survives_a_checkpoint(real_env, tmp_path):
+    from torchrl_sketch import canvas
+    from torchrl_sketch.envs import expand_observation
+    from torchrl_sketch.envs.observation import local_patch
+    from torchrl_sketch.models import load_agent
+    from torchrl_sketch.runs import save_checkpoint
+
+    td = real_env.reset()
+    _, paper_local = expand_observation(td)
+    _, local = expand_observation(td, local_reference=True)
+    reference = canvas.unpack_canvas(td["reference"]).float()
+    assert paper_local.shape[-3] == 1 and local.shape[-3] == 2
+    assert torch.equal(local[:, 0], paper_local[:, 0])
+    assert torch.equal(local[:, 1], local_patch(reference, td["pen"]))
+    assert local[:, 1].sum() > 0, "the pen starts on the reference's first point"
+
+    qnet = QNetwork(local_reference=True)
+    assert qnet.local_network[0].in_channels == 2
+    actor = make_qvalue_actor(qnet)
+    save_checkpoint(tmp_path / "agent.pt", {"actor": actor.state_dict()})
+    restored = load_agent(tmp_path / "agent.pt")
+    assert torch.equal(restored(td.clone())["action_value"], actor(td.clone())["action_value"])

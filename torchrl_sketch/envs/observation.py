@@ -3,7 +3,8 @@
 The environment stores bit-packed canvases and the pen position only (a few hundred bytes per
 environment, cheap to step and to keep in a replay buffer); the Q-network calls
 :func:`expand_observation` to get the global stream (generated canvas, reference, distance map of
-Eq. 3, colour map) and the local stream (the patch of the generated canvas around the pen).
+Eq. 3, colour map) and the local stream (the patch of the generated canvas around the pen; with
+``local_reference`` also the reference's patch, an option beyond the paper).
 """
 
 from __future__ import annotations
@@ -18,12 +19,16 @@ def expand_observation(
     td: TensorDictBase,
     canvas_size: int = canvas.CANVAS_SIZE,
     patch_size: int = canvas.PATCH_SIZE,
+    local_reference: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Global ``[..., 4, M, M]`` and local ``[..., 1, N, N]`` float32 streams of Sec. 4.1.
+    """Global ``[..., 4, M, M]`` and local ``[..., C, N, N]`` float32 streams of Sec. 4.1.
 
     Reads ``"canvas"``, ``"reference"`` (packed uint8 ``[..., P]``), ``"pen"`` (int64 ``[..., 2]``,
     ``(x, y)``) and ``"pen_down"`` (bool ``[..., 1]``) with any leading batch dimensions. The local
-    patch is centred on the pen and pads outside the canvas with background (0).
+    patch is centred on the pen and pads outside the canvas with background (0). The paper's local
+    stream is the generated canvas' patch (``C = 1``); ``local_reference`` adds the reference's patch
+    as a second channel (``C = 2``), which shows the agent at full resolution where the ink it should
+    follow lies around the pen.
     """
     generated = canvas.unpack_canvas(td.get("canvas"), canvas_size).to(torch.float32)
     reference = canvas.unpack_canvas(td.get("reference"), canvas_size).to(torch.float32)
@@ -39,7 +44,7 @@ def expand_observation(
             ],
             dim=-3,
         ),
-        local_patch(generated, pen, patch_size).unsqueeze(-3),
+        torch.stack([local_patch(image, pen, patch_size) for image in (generated, reference)[: 1 + local_reference]], dim=-3),
     )
 
 

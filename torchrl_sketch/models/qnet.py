@@ -16,6 +16,11 @@ into one affine map: FC 512 would then add 1.7 M parameters and no capacity, a b
 512 at most. The last layer is affine, as Q-values are unbounded. ``hidden_activation`` switches
 FC 512's activation off for those who want the literal reading.
 
+Local stream. The paper's local network sees the generated canvas' patch only. ``local_reference``
+gives it the reference's patch as a second input channel (an option beyond the paper, off by
+default): the agent then sees at pixel resolution which reference ink around the pen is still to be
+drawn, instead of having to locate it through the stride-4 global network.
+
 The 242 outputs follow :func:`torchrl_sketch.canvas.encode_action`: reshaped to ``[2, 11, 11]`` they
 are (pen up/down, patch row, patch column), aligned with the local patch.
 """
@@ -55,8 +60,10 @@ class QNetwork(nn.Module):
         num_actions: int = NUM_ACTIONS,
         hidden_size: int = 512,
         hidden_activation: bool = True,
+        local_reference: bool = False,
     ) -> None:
         super().__init__()
+        self.local_reference = local_reference
         self.global_network = nn.Sequential(
             nn.Conv2d(4, 32, kernel_size=8, stride=4),
             nn.ReLU(),
@@ -67,7 +74,7 @@ class QNetwork(nn.Module):
             nn.Flatten(),
         )
         self.local_network = nn.Sequential(
-            nn.Conv2d(1, 128, kernel_size=patch_size, stride=1),
+            nn.Conv2d(1 + local_reference, 128, kernel_size=patch_size, stride=1),
             nn.ReLU(),
             nn.Flatten(),
         )
@@ -117,7 +124,7 @@ class SketchQNetwork(nn.Module):
             pen_down=pen_down.reshape(-1, pen_down.shape[-1]),
             batch_size=[canvas.shape[:-1].numel()],
         )
-        self._cached_streams = expand_observation(observation)
+        self._cached_streams = expand_observation(observation, local_reference=self.qnet.local_reference)
         self._cached_inputs = tuple((x, x._version) for x in inputs)
         return self._cached_streams
 
@@ -155,7 +162,8 @@ def load_agent(path: str | Path, device: torch.device | str = "cpu", bf16: bool 
 
     Agent checkpoints (Double-DQN) hold the actor's state dict under ``"actor"``; pre-training
     checkpoints hold the bare Q-network's under ``"qnet"``. Either way the network is rebuilt with the
-    ``pretrain.hidden_activation`` it was trained with (default: on), as it has no weights to show it.
+    ``pretrain.hidden_activation`` it was trained with (default: on), as it has no weights to show it;
+    whether its local stream holds the reference patch follows from the local network's weights.
     """
     path = Path(path)
     checkpoint = load_checkpoint(path, device)
@@ -163,7 +171,11 @@ def load_agent(path: str | Path, device: torch.device | str = "cpu", bf16: bool 
         keys = sorted(checkpoint) if isinstance(checkpoint, dict) else type(checkpoint).__name__
         raise ValueError(f"{path} is not an agent checkpoint: expected a dict with key 'actor' or 'qnet', got {keys}")
     pretrain_config = (checkpoint.get("config") or {}).get("pretrain") or {}
-    qnet = QNetwork(hidden_activation=bool(pretrain_config.get("hidden_activation", True)))
+    weights = checkpoint.get("actor", checkpoint.get("qnet"))
+    local_weight = next(value for key, value in weights.items() if key.endswith("local_network.0.weight"))
+    qnet = QNetwork(
+        hidden_activation=bool(pretrain_config.get("hidden_activation", True)), local_reference=local_weight.shape[1] == 2
+    )
     if "actor" in checkpoint:
         actor = make_qvalue_actor(qnet, device=device, bf16=bf16)
         actor.load_state_dict(checkpoint["actor"])

@@ -191,7 +191,8 @@ def run_pretraining(cfg: DictConfig, run_dir: Path) -> Path:
     device = torch.device(cfg.device)
     style = _style(cfg)
 
-    network = SketchQNetwork(QNetwork(hidden_activation=bool(pretrain.hidden_activation)), bf16=bool(pretrain.bf16)).to(device)
+    network = SketchQNetwork(QNetwork(hidden_activation=bool(pretrain.hidden_activation), local_reference=bool(pretrain.local_reference)),
+                             bf16=bool(pretrain.bf16)).to(device)
     # The fused kernel updates all 10 parameter tensors in one pass: ~6x faster than the default on CPU.
     optimizer = torch.optim.Adam(network.parameters(), lr=float(pretrain.lr), fused=True)
     start_epoch, metrics = 0, {}
