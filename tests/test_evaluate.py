@@ -26,7 +26,7 @@ from torchrl_sketch import canvas
 from torchrl_sketch.data import build_references, drawing_to_canvas, load_category, split_drawings
 from torchrl_sketch.envs import SketchEnv
 from torchrl_sketch.evaluate import evaluate
-from torchrl_sketch.evaluation import run_episodes
+from torchrl_sketch.envs import run_episodes
 from torchrl_sketch.models import load_agent
 from torchrl_sketch.evaluation.table3 import PAPER_TABLE3
 from torchrl_sketch.models.classifier import SketchClassifier, save_classifier

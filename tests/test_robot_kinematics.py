@@ -218,7 +218,7 @@ def test_execute_draws_what_the_agent_drew(tmp_path):
 
     from torchrl_sketch.data import build_references, load_category
     from torchrl_sketch.envs import SketchEnv
-    from torchrl_sketch.evaluation import run_episodes
+    from torchrl_sketch.envs import run_episodes
     from torchrl_sketch.execute import REPO_ROOT, commanded_canvas, run
     from torchrl_sketch.models import load_agent, make_qvalue_actor
     from torchrl_sketch.runs import save_checkpoint

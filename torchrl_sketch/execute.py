@@ -35,7 +35,7 @@ log = logging.getLogger(__name__)
 def agent_waypoints(drawing: Drawing, cfg: DictConfig) -> np.ndarray:
     """The greedy agent's pen positions while it redraws ``drawing`` for ``max_moves`` steps."""
     from torchrl_sketch.envs import SketchEnv
-    from torchrl_sketch.evaluation import run_episodes
+    from torchrl_sketch.envs import run_episodes
     from torchrl_sketch.models import load_agent
 
     references = build_references([drawing], [drawing.category], cv.CANVAS_SIZE)

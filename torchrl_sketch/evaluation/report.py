@@ -38,7 +38,7 @@ from torchrl_sketch.data import (
 )
 from torchrl_sketch.envs import SketchEnv
 from torchrl_sketch.evaluation import figures, table3
-from torchrl_sketch.evaluation.rollout import Episodes, run_episodes
+from torchrl_sketch.envs import Episodes, run_episodes
 from torchrl_sketch.models import load_agent
 from torchrl_sketch.models.classifier import ClassifierReward, load_classifier
 from torchrl_sketch.runs import load_checkpoint, write_json_atomic

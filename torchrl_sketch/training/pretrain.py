@@ -35,13 +35,11 @@ import torch
 import torch.nn.functional as F
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict
-from torchrl.envs.utils import step_mdp
 from torchrl.record.loggers import Logger
 from tqdm import tqdm
 
-from torchrl_sketch import canvas
 from torchrl_sketch.data import build_references, paper_test_drawings, paper_train_drawings
-from torchrl_sketch.envs import SketchEnv
+from torchrl_sketch.envs import SketchEnv, run_episodes
 from torchrl_sketch.models.qnet import OBSERVATION_KEYS, QNetwork, SketchQNetwork, make_qvalue_actor
 from torchrl_sketch.runs import load_checkpoint, save_checkpoint
 from torchrl_sketch.training.common import make_logger
@@ -104,52 +102,24 @@ def evaluation_references(cfg: DictConfig) -> tuple[TensorDict, list[str]]:
     return build_references(drawings, categories, cfg.data.canvas_size, cfg.data.margin), categories
 
 
-@torch.no_grad()
-def greedy_rollout_similarity(
-    network: SketchQNetwork,
-    references: TensorDict,
-    total_strokes: int,
-    num_episodes: int | None = None,
-    device: torch.device | str = "cpu",
-    seed: int = 0,
-) -> dict[str, torch.Tensor]:
-    """Similarity (blank-normalised and 1 - MSE) a greedy agent reaches after ``total_strokes`` moves.
-
-    ``num_episodes`` parallel episodes (default: one per reference), each on a reference the
-    environment draws uniformly from ``references``, starting at its first point; argmax actions.
-    Returns per-episode tensors ``[num_episodes]``.
-    """
-    actor = make_qvalue_actor(network.qnet, device=device, bf16=network.bf16)
-    num_episodes = len(references) if num_episodes is None else num_episodes
-    env = SketchEnv(
-        references, batch_size=num_episodes, device=device, pixel_strokes=total_strokes, total_strokes=total_strokes, seed=seed
-    )
-    td = env.reset()
-    for _ in range(total_strokes):
-        td = step_mdp(env.step(actor(td)), keep_other=False)
-    final = canvas.unpack_canvas(td["canvas"].cpu(), env.canvas_size)
-    reference = canvas.unpack_canvas(td["reference"].cpu(), env.canvas_size)
-    return {"similarity": canvas.similarity(final, reference), "mse_similarity": canvas.mse_similarity(final, reference)}
-
-
 def _log(logger: Logger | None, metrics: dict[str, float], step: int) -> None:
     if logger is not None:
         logger.log_metrics(metrics, step=step)
 
 
 def evaluate(cfg: DictConfig, network: SketchQNetwork, heldout: TensorDict, references: TensorDict) -> dict[str, float]:
-    """Held-out random-stroke action accuracy and greedy-rollout similarity on real test sketches."""
+    """Held-out random-stroke action accuracy and the greedy agent's similarity on real test sketches (each once)."""
     network.eval()
     heldout_metrics = action_accuracy(network, heldout)
-    rollout = greedy_rollout_similarity(
-        network, references, int(cfg.pretrain.total_strokes), device=cfg.device, seed=int(cfg.seed)
-    )
+    total = int(cfg.pretrain.total_strokes)
+    env = SketchEnv(references, batch_size=len(references), device=cfg.device, pixel_strokes=total, total_strokes=total)
+    episodes = run_episodes(env, make_qvalue_actor(network.qnet, device=cfg.device, bf16=network.bf16))
     network.train()
     return {
         "eval/heldout_loss": heldout_metrics["loss"],
         "eval/heldout_accuracy": heldout_metrics["accuracy"],
-        "eval/similarity": float(rollout["similarity"].mean()),
-        "eval/mse_similarity": float(rollout["mse_similarity"].mean()),
+        "eval/similarity": float(episodes.similarity.mean()),
+        "eval/mse_similarity": float(episodes.mse_similarity.mean()),
     }
 
 

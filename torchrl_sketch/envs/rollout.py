@@ -10,7 +10,6 @@ after step ``k`` with whether that step drew. That is what the figures plot and 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -18,7 +17,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import step_mdp
 
 from torchrl_sketch import canvas
-from torchrl_sketch.envs import SketchEnv
+from torchrl_sketch.envs.sketch_env import SketchEnv
 
 
 @dataclass
