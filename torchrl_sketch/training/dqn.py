@@ -69,7 +69,8 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
                           action_space=env.action_spec)
     loss_module.make_value_estimator(gamma=cfg.dqn.gamma)
     target_updater = HardUpdate(loss_module, value_network_update_interval=cfg.dqn.target_update)
-    optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.optim.lr)
+    # The fused kernel updates every parameter tensor in one pass (several times faster on CPU).
+    optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.optim.lr, fused=True)
 
     # ---- replay buffer (compact observations: a transition is a few kB)
     sampler = PrioritizedSampler(cfg.dqn.buffer_size, alpha=0.6, beta=0.4) if cfg.dqn.prioritized else None
