@@ -126,3 +126,15 @@ def test_killed_run_resumes_from_its_last_checkpoint_with_the_same_step_count(tm
     final = load_checkpoint(checkpoint)
     assert final["frames"] == 2048
     assert final["updates"] == 2048 // 32 * 4
+
+
+def test_same_seed_gives_the_same_agent(tmp_path):
+    def trained_actor(run_dir: Path, seed: int) -> dict:
+        process = run_train(run_dir, f"seed={seed}", "stages.evaluate=false")
+        output, _ = process.communicate(timeout=600)
+        assert process.returncode == 0, output
+        return load_checkpoint(run_dir / "checkpoints" / "dqn_last.pt")["actor"]
+
+    first, again, other = (trained_actor(tmp_path / name, seed) for name, seed in (("a", 0), ("b", 0), ("c", 1)))
+    assert all(torch.equal(first[key], again[key]) for key in first)
+    assert not all(torch.equal(first[key], other[key]) for key in first)
