@@ -111,7 +111,7 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
 
     logger = make_logger(cfg, run_dir, "dqn")
     progress = tqdm.tqdm(total=cfg.dqn.max_total_strokes, initial=frames, desc="double-dqn", unit="stroke")
-    last_checkpoint, start = updates, time.perf_counter()
+    last_checkpoint, start, start_frames = updates, time.perf_counter(), frames
     for batch_index, data in enumerate(collector):
         data = data.reshape(-1)
         frames += data.numel()
@@ -138,7 +138,7 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
                 "train/loss": torch.stack(losses).mean().item(),
                 "train/reward": data["next", "reward"].mean().item(),
                 "train/q_value": data["chosen_action_value"].mean().item() if "chosen_action_value" in data.keys() else 0.0,
-                "time/strokes_per_s": frames / (time.perf_counter() - start),
+                "time/strokes_per_s": (frames - start_frames) / (time.perf_counter() - start),
                 "time/updates": updates,
             }
             if episode_end.any():
