@@ -15,7 +15,6 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import cv2
 import hydra
 import numpy as np
 import torch
@@ -27,6 +26,7 @@ from torchrl_sketch.evaluation.figures import sketch_figure
 from torchrl_sketch.runs import REPO_ROOT, record_run
 from torchrl_sketch.robot.gridmap import Gridmap, Whiteboard, pen_path
 from torchrl_sketch.robot.kinematics import IKConfig, IKResult, TeoArm, solve_path
+from torchrl_sketch.robot.outputs import pen_down_strokes
 
 log = logging.getLogger(__name__)
 
@@ -83,11 +83,7 @@ def load_waypoints_json(path: str | Path) -> tuple[int, np.ndarray]:
 
 def commanded_canvas(waypoints: np.ndarray, canvas_size: int) -> np.ndarray:
     """The canvas the waypoints draw with the environment's line model."""
-    image = np.zeros((canvas_size, canvas_size), np.uint8)
-    for (x0, y0, _), (x1, y1, down) in zip(waypoints[:-1], waypoints[1:]):
-        if down:
-            cv2.line(image, (int(x0), int(y0)), (int(x1), int(y1)), 1, cv.LINE_THICKNESS, cv2.LINE_8)
-    return image
+    return cv.rasterize_strokes(pen_down_strokes(waypoints), canvas_size)
 
 
 # ---------------------------------------------------------------------------------- components

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from hydra.utils import instantiate
 from omegaconf import DictConfig
 
 from torchrl_sketch.data import (
@@ -36,9 +37,8 @@ from torchrl_sketch.data import (
     sketch_stats,
     split_drawings,
 )
-from torchrl_sketch.envs import SketchEnv
-from torchrl_sketch.evaluation import figures, table3
 from torchrl_sketch.envs import Episodes, run_episodes
+from torchrl_sketch.evaluation import figures, table3
 from torchrl_sketch.models import load_agent
 from torchrl_sketch.models.classifier import ClassifierReward, load_classifier
 from torchrl_sketch.runs import load_checkpoint, write_json_atomic
@@ -118,20 +118,8 @@ def evaluate_agent(
     strokes = [drawing_to_canvas(drawing, canvas_size, margin) for drawing in drawings]
     references = with_expert_actions(references, strokes, int(cfg.dqn.total_strokes), canvas_size)
     theta = KnownCategoryTheta(classifier, categories, device)
-    env = SketchEnv(
-        references,
-        batch_size=len(drawings),
-        device=device,
-        pixel_strokes=cfg.dqn.pixel_strokes,
-        total_strokes=cfg.dqn.total_strokes,
-        similarity_scale=cfg.env.similarity_scale,
-        step_penalty=cfg.env.step_penalty,
-        slow_threshold=cfg.env.slow_threshold,
-        theta=theta,
-        seed=cfg.seed,
-        canvas_size=canvas_size,
-        carry_keys=(EXPERT_KEY,),
-    )
+    env = instantiate(cfg.env, references=references, theta=theta, batch_size=len(drawings), device=device,
+                      carry_keys=(EXPERT_KEY,))
 
     agent = run_episodes(env, load_agent(checkpoint, device))
     expert = run_episodes(env, expert_policy())

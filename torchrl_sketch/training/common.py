@@ -11,14 +11,15 @@ from torchrl_sketch.data import build_references, paper_train_drawings
 
 
 def training_references(cfg: DictConfig):
-    """The Double-DQN training set: ``data.train_size`` train-split sketches of the train categories.
+    """The training set: ``data.train_size`` train-split sketches of the train categories.
 
-    Returns the references TensorDict and the category names its ``category`` indices refer to.
+    Returns the references TensorDict, the category names its ``category`` indices refer to, and
+    the drawings (reference ``i`` is drawing ``i``).
     """
     categories = list(cfg.data.train_categories)
     drawings = paper_train_drawings(cfg.data.root, cfg.data.train_size, seed=cfg.data.seed,
                                     test_fraction=cfg.data.test_fraction, categories=categories)
-    return build_references(drawings, categories), categories
+    return build_references(drawings, categories, cfg.data.canvas_size, cfg.data.margin), categories, drawings
 
 
 def make_logger(cfg: DictConfig, run_dir: Path, stage: str) -> Logger | None:

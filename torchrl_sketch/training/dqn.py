@@ -53,7 +53,7 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
     """Train with Double-DQN from ``pretrained`` and return the final checkpoint's path."""
     device = torch.device(cfg.device)
     checkpoint_path = run_dir / "checkpoints" / "dqn_last.pt"
-    references, categories = training_references(cfg)
+    references, categories, _ = training_references(cfg)
 
     # ---- model: the pre-trained Q-network, then epsilon-greedy exploration around it
     actor = (load_agent(pretrained, device, bf16=cfg.dqn.bf16).train() if pretrained is not None

@@ -38,11 +38,11 @@ from tensordict import TensorDict
 from torchrl.record.loggers import Logger
 from tqdm import tqdm
 
-from torchrl_sketch.data import build_references, paper_test_drawings, paper_train_drawings
+from torchrl_sketch.data import build_references, paper_test_drawings
 from torchrl_sketch.envs import SketchEnv, run_episodes
 from torchrl_sketch.models.qnet import OBSERVATION_KEYS, QNetwork, SketchQNetwork, make_qvalue_actor
 from torchrl_sketch.runs import load_checkpoint, save_checkpoint
-from torchrl_sketch.training.common import make_logger
+from torchrl_sketch.training.common import make_logger, training_references
 from torchrl_sketch.training.expert import expert_samples, with_expert_actions
 from torchrl_sketch.training.random_strokes import StrokeStyle, random_stroke_samples
 
@@ -125,9 +125,7 @@ def evaluate(cfg: DictConfig, network: SketchQNetwork, heldout: TensorDict, refe
 
 def demonstration_references(cfg: DictConfig) -> TensorDict:
     """The Double-DQN train sketches with the expert's plans, for ``pretrain.source=expert``."""
-    drawings = paper_train_drawings(cfg.data.root, cfg.data.train_size, seed=cfg.data.seed,
-                                    test_fraction=cfg.data.test_fraction, categories=list(cfg.data.train_categories))
-    references = build_references(drawings, list(cfg.data.train_categories), cfg.data.canvas_size, cfg.data.margin)
+    references, _, drawings = training_references(cfg)
     return with_expert_actions(references, drawings, int(cfg.pretrain.total_strokes), cfg.data.canvas_size).to(cfg.device)
 
 
