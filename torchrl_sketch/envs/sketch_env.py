@@ -38,7 +38,10 @@ class SketchEnv(EnvBase):
     **Observations** (per environment): ``"canvas"`` and ``"reference"`` uint8 ``[packed]`` bit-packed
     canvases (:func:`torchrl_sketch.canvas.pack_canvas`), ``"pen"`` int64 ``[2]`` ``(x, y)``,
     ``"pen_down"`` bool ``[1]`` (whether the last move drew), ``"step_count"`` int64 ``[1]`` (so the
-    horizon is part of the state), ``"category"`` int64 ``[1]``, ``"similarity"`` float32 ``[1]``, plus
+    horizon is part of the state), ``"category"`` int64 ``[1]``, ``"reference_id"`` int64 ``[1]`` (the
+    row of ``references`` being drawn, for policies that know the references, such as the expert; a
+    different key from the reset input ``"reference_index"``, so partial resets still draw anew),
+    ``"similarity"`` float32 ``[1]``, plus
     every reference key named in ``carry_keys`` (e.g. ``"expert_actions"``, see
     :mod:`torchrl_sketch.training.expert`). :func:`torchrl_sketch.envs.observation.expand_observation`
     turns them into the paper's global and local streams.
@@ -142,6 +145,7 @@ class SketchEnv(EnvBase):
             "pen_down": Binary(1, (*batch, 1), dtype=torch.bool, device=self.device),
             "step_count": Bounded(0, self.total_strokes, (*batch, 1), dtype=torch.int64, device=self.device),
             "category": Unbounded((*batch, 1), dtype=torch.int64, device=self.device),
+            "reference_id": Bounded(0, len(self.references) - 1, (*batch, 1), dtype=torch.int64, device=self.device),
             "similarity": Unbounded((*batch, 1), dtype=torch.float32, device=self.device),
         }
         for key in self.carry_keys:
@@ -274,6 +278,7 @@ class SketchEnv(EnvBase):
             "pen_down": state.pen_down,
             "step_count": state.step_count,
             "category": state.category,
+            "reference_id": state.reference_index.unsqueeze(1),
             "similarity": 1.0 - state.error / state.ink,
             **state.carried,
             **extra,
