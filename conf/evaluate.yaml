@@ -3,6 +3,7 @@
 # The greedy agent (argmax Q) redraws test sketches in the Double-DQN episode of dqn/paper.yaml
 # (pixel_strokes 100, total_strokes 150, Theta from the classifier in the last phase).
 defaults:
+  - evaluate_schema    # types and allowed values: torchrl_sketch/config.py
   - data: quickdraw
   - env: sketch
   - dqn: paper

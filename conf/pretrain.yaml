@@ -1,7 +1,11 @@
 # Random-stroke pre-training alone: python -m torchrl_sketch.pretrain [pretrain.epochs=...]
 defaults:
+  - pretrain_schema    # types and allowed values: torchrl_sketch/config.py
   - data: quickdraw
+  - env: sketch        # the episode the pre-trained agent is evaluated in
+  - model: paper
   - pretrain: paper
+  - dqn: paper         # the episode's pixel and classifier phases (env interpolates them)
   - _self_
 
 seed: 0
@@ -10,7 +14,7 @@ threads: 2           # torch.set_num_threads of the learner
 resume: false        # true: continue this run directory's last complete checkpoint (set hydra.run.dir)
 
 logger:
-  backend: csv       # csv | tensorboard | "" (none)
+  backend: csv       # csv | tensorboard | null (none)
 
 hydra:
   run:

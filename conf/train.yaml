@@ -1,8 +1,10 @@
 # The paper's pipeline (Deep Robot Sketching, Table 2): classifier -> random-stroke pre-training ->
 # Double-DQN. Every number of Table 2 appears once in the groups below; experiments override them.
 defaults:
+  - train_schema    # types and allowed values: torchrl_sketch/config.py
   - data: quickdraw
   - env: sketch
+  - model: paper
   - classifier: default
   - pretrain: paper
   - dqn: paper
@@ -31,7 +33,7 @@ collector:           # TorchRL Collector over the batched SketchEnv (Double-DQN 
   num_workers: 0             # >0: TorchRL's multi-process collector with that many worker processes
 
 logger:
-  backend: csv       # csv | tensorboard | "" (none)
+  backend: csv       # csv | tensorboard | null (none)
   log_interval: 1    # collector batches between metric rows
 
 hydra:

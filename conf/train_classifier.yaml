@@ -1,6 +1,7 @@
 # Train the sketch classifier behind Theta: python -m torchrl_sketch.train_classifier
 # e.g. classifier.categories=all, classifier.checkpoint=checkpoints/classifier_paper13.pt
 defaults:
+  - train_classifier_schema    # types and allowed values: torchrl_sketch/config.py
   - data: quickdraw
   - classifier: default
   - _self_

@@ -187,7 +187,8 @@ def test_load_agent_reads_agent_and_pretraining_checkpoints(inputs):
         actor = load_agent(inputs[key])
         out = actor(TensorDict({"canvas": torch.zeros(3, 882, dtype=torch.uint8),
                                 "reference": torch.zeros(3, 882, dtype=torch.uint8),
-                                "pen": torch.full((3, 2), 40), "pen_down": torch.zeros(3, 1, dtype=torch.bool)},
+                                "pen": torch.full((3, 2), 40), "pen_down": torch.zeros(3, 1, dtype=torch.bool),
+                                "step_count": torch.zeros(3, 1, dtype=torch.int64)},
                                batch_size=[3]))
         assert out["action"].shape == (3,) and out["action_value"].shape == (3, canvas.NUM_ACTIONS)
     with pytest.raises(ValueError, match="not an agent checkpoint"):

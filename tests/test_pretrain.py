@@ -10,17 +10,19 @@ from hydra import compose, initialize_config_dir
 
 from torchrl_sketch.canvas import NUM_ACTIONS, decode_action
 from torchrl_sketch.envs import SketchEnv
-from torchrl_sketch.models import make_qvalue_actor
-from torchrl_sketch.training.pretrain import FINAL_CHECKPOINT, LAST_CHECKPOINT, load_pretrained_qnet, run_pretraining
+from torchrl_sketch.models import load_agent, make_qvalue_actor
+from torchrl_sketch.config import compose_config
+from torchrl_sketch.training.pretrain import FINAL_CHECKPOINT, LAST_CHECKPOINT, run_pretraining, stroke_style
 from torchrl_sketch.training.random_strokes import StrokeStyle, draw_random_references, supervised_samples
 
 torch.set_num_threads(1)
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+STYLE = stroke_style(compose_config("pretrain"))
 
 
 @pytest.fixture(scope="module")
 def references():
-    return draw_random_references(12, torch.Generator().manual_seed(3), max_strokes=60)
+    return draw_random_references(12, torch.Generator().manual_seed(3), 60, STYLE)
 
 
 def test_replaying_the_actions_reproduces_every_canvas_exactly(references):
@@ -49,8 +51,8 @@ def test_references_have_ink_pen_up_jumps_and_1_to_max_strokes_moves(references)
 
 
 def test_same_seed_same_references_other_seed_other_references(references):
-    again = draw_random_references(12, torch.Generator().manual_seed(3), max_strokes=60)
-    other = draw_random_references(12, torch.Generator().manual_seed(4), max_strokes=60)
+    again = draw_random_references(12, torch.Generator().manual_seed(3), 60, STYLE)
+    other = draw_random_references(12, torch.Generator().manual_seed(4), 60, STYLE)
     assert torch.equal(again["reference"], references["reference"])
     assert torch.equal(again["actions"], references["actions"])
     assert not torch.equal(other["reference"], references["reference"])
@@ -58,7 +60,7 @@ def test_same_seed_same_references_other_seed_other_references(references):
 
 def test_bad_style_is_rejected():
     with pytest.raises(ValueError, match="turn_probability"):
-        StrokeStyle(turn_probability=1.5)
+        StrokeStyle(lift_probability=0.05, turn_probability=1.5, long_move_bias=2.0)
 
 
 def _config(tmp_path: Path, *overrides: str):
@@ -93,10 +95,10 @@ def test_short_pretraining_lowers_the_loss_and_beats_chance(tmp_path):
     assert metrics["eval/heldout_accuracy"] > 5 / NUM_ACTIONS
     assert 0.0 <= metrics["eval/mse_similarity"] <= 1.0
     assert metrics["eval/similarity"] <= 1.0
-    qnet = load_pretrained_qnet(path)
-    assert sum(p.numel() for p in qnet.parameters()) == 1_889_426
-    actor = make_qvalue_actor()
-    actor.load_state_dict(torch.load(path, weights_only=False)["actor"])
+    actor = load_agent(path)
+    assert sum(p.numel() for p in actor.parameters()) == 1_889_426
+    qnet = make_qvalue_actor()
+    qnet.load_state_dict(torch.load(path, weights_only=True)["actor"])
     assert all(torch.equal(a, b) for a, b in zip(actor.parameters(), qnet.parameters()))
 
 

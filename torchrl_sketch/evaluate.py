@@ -16,12 +16,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import hydra
-import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
+import torchrl_sketch.config  # noqa: F401  (registers the config schemas)
 from torchrl_sketch.evaluation import evaluate_agent
-from torchrl_sketch.runs import REPO_ROOT, record_run, seed_everything
+from torchrl_sketch.runs import REPO_ROOT, start_run
 
 HOW_TO_PRODUCE = {
     "checkpoint": "train an agent with `python -m torchrl_sketch.train` (it writes <run dir>/checkpoints/"
@@ -53,9 +53,7 @@ def evaluate(cfg: DictConfig, run_dir: Path) -> dict:
     if checkpoint is None:
         raise ValueError(f"checkpoint must name the agent to evaluate; {HOW_TO_PRODUCE['checkpoint']}")
     pretrained, classifier = input_file(cfg, "pretrained"), input_file(cfg, "classifier.checkpoint")
-    torch.set_num_threads(int(cfg.threads))
-    seed_everything(int(cfg.seed))
-    record_run(run_dir, OmegaConf.to_container(cfg, resolve=True), int(cfg.seed))
+    start_run(cfg, run_dir)
     return evaluate_agent(cfg, checkpoint, run_dir, classifier=classifier, pretrained=pretrained)
 
 

@@ -53,6 +53,21 @@ def package_versions() -> dict[str, str | None]:
     return versions
 
 
+def start_run(cfg, run_dir: Path) -> Path:
+    """What every entry point does first: check the composed config, set threads and seeds, record the run.
+
+    The check (:func:`torchrl_sketch.config.validate`) comes before anything is loaded, so a bad
+    override fails at once with the key, the value and what is allowed.
+    """
+    from torchrl_sketch.config import to_container, validate
+
+    validate(cfg)
+    torch.set_num_threads(int(cfg.threads))
+    seed_everything(int(cfg.seed))
+    record_run(Path(run_dir), to_container(cfg), int(cfg.seed))
+    return Path(run_dir)
+
+
 def record_run(run_dir: Path, config: dict[str, Any], seed: int) -> dict[str, Any]:
     """Write ``run_info.json`` (config, seed, versions, commit, command line) into ``run_dir``."""
     run_dir.mkdir(parents=True, exist_ok=True)

@@ -16,11 +16,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import hydra
-import torch
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
-from torchrl_sketch.runs import REPO_ROOT, record_run, seed_everything
+import torchrl_sketch.config  # noqa: F401  (registers the config schemas)
+from torchrl_sketch.runs import REPO_ROOT, start_run
 
 
 def resolve_checkpoint(value) -> Path | None:
@@ -37,10 +37,7 @@ def main(cfg: DictConfig) -> Path | None:
     from torchrl_sketch.training.dqn import run_dqn
     from torchrl_sketch.training.pretrain import run_pretraining
 
-    run_dir = Path(HydraConfig.get().runtime.output_dir)
-    torch.set_num_threads(cfg.threads)
-    seed_everything(cfg.seed)
-    record_run(run_dir, OmegaConf.to_container(cfg, resolve=True), cfg.seed)
+    run_dir = start_run(cfg, HydraConfig.get().runtime.output_dir)
 
     classifier = resolve_checkpoint(cfg.stages.classifier) or run_classifier_training(cfg, run_dir)
     pretrained = resolve_checkpoint(cfg.stages.pretrain) or run_pretraining(cfg, run_dir)

@@ -2,21 +2,18 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import hydra
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
-from torchrl_sketch.runs import record_run, seed_everything
+import torchrl_sketch.config  # noqa: F401  (registers the config schemas)
+from torchrl_sketch.runs import start_run
 from torchrl_sketch.training.classifier import run_classifier_training
 
 
 @hydra.main(config_path="../conf", config_name="train_classifier", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    run_dir = Path(HydraConfig.get().runtime.output_dir)
-    seed_everything(cfg.seed)
-    record_run(run_dir, OmegaConf.to_container(cfg, resolve=True), cfg.seed)
+    run_dir = start_run(cfg, HydraConfig.get().runtime.output_dir)
     run_classifier_training(cfg, run_dir)
 
 

@@ -1,6 +1,10 @@
 # Sketch classifier whose probability of the true category is Theta, the reward of the last phase of
 # an episode (paper Eq. 4). The paper does not list its hyper-parameters; these train a clearly good
 # 13-category classifier (94% top-1) in 14 minutes on 2 busy CPU cores (about 2-3 minutes on idle ones).
+defaults:
+  - schema    # types and allowed values: torchrl_sketch/config.py
+  - _self_
+
 categories: paper          # paper: the 13 of Section 5 (Theta must know the 5 test-only ones too) | all | [names]
 max_per_category: null     # drawings read per category file before the train/test split (null: the whole file)
 # Held out by the same key_id hash as data.test_fraction, and at least as large: a larger fraction only

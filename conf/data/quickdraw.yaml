@@ -1,6 +1,10 @@
 # Quick, Draw! sketches (Section 5 of the paper; train dataset size from Table 2).
 # null: $QUICKDRAW_ROOT if set, else <repo root>/../shared/data/quickdraw (torchrl_sketch.data.default_data_root).
 # Either <root>/simplified/<category>.ndjson or <root>/<category>.ndjson (official download layout).
+defaults:
+  - schema    # types and allowed values: torchrl_sketch/config.py
+  - _self_
+
 root: null
 train_categories: [book, hammer, chair, fan, mountain, flower, bus, whale]
 test_categories: [wine bottle, dog, triangle, sun, The Mona Lisa]

@@ -1,4 +1,8 @@
 # Double Q-learning stage, Table 2 of the paper (the learning rate is optim.lr at the top level).
+defaults:
+  - schema    # types and allowed values: torchrl_sketch/config.py
+  - _self_
+
 pixel_strokes: 100          # steps rewarded by the pixel similarity (Eq. 5-6)
 total_strokes: 150          # steps per episode; steps >= pixel_strokes are rewarded by Theta (Eq. 4)
 max_total_strokes: 150000   # 15e4 environment steps (strokes) of training in total

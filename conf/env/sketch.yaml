@@ -1,6 +1,10 @@
 # The batched sketch environment (torchrl_sketch.envs.SketchEnv; Sec. 4.2 and Table 2 of the paper).
 # Built with hydra.utils.instantiate(cfg.env, references=..., theta=..., batch_size=B): the references come from
 # the data group, theta (the classifier's probability of the sketch's category) from the classifier.
+defaults:
+  - schema    # types and allowed values: torchrl_sketch/config.py
+  - _self_
+
 _target_: torchrl_sketch.envs.SketchEnv
 device: ${device}
 pixel_strokes: ${dqn.pixel_strokes}    # steps k < pixel_strokes pay the similarity gain (Eq. 5-6)

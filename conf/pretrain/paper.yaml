@@ -1,4 +1,8 @@
 # Random-stroke supervised pre-training of the Q-network (Section 4.2, Table 2 "Pre-training").
+defaults:
+  - schema    # types and allowed values: torchrl_sketch/config.py
+  - _self_
+
 source: random_strokes      # random_strokes (the paper) | expert: the expert tracer's demonstrations on train sketches
 epochs: 60000               # 60e3 epochs; one epoch = one Adam step on batch_size samples
 batch_size: 128
@@ -11,8 +15,6 @@ style:                      # what random references look like (torchrl_sketch.t
   lift_probability: 0.05    # per pen-down move: lift the pen and jump to a random point
   turn_probability: 0.3     # per pen-down move: new direction instead of repeating the last move
   long_move_bias: 2.0       # new moves drawn with weight max(|dx|, |dy|) ** long_move_bias
-local_reference: false      # true: the local stream also holds the reference's patch (beyond the paper; models/qnet.py)
-hidden_activation: true     # ReLU after FC 512 (see torchrl_sketch.models.qnet)
 bf16: false                 # run the network under bfloat16 autocast
 log_interval: 100           # epochs between train/* metric rows
 checkpoint_interval: 1000   # epochs between atomic resumable checkpoints

@@ -27,6 +27,8 @@ from torchrl.objectives import DQNLoss
 from torchrl_sketch import canvas
 from torchrl_sketch.envs.observation import distance_map, local_patch
 from torchrl_sketch.models.qnet import OBSERVATION_KEYS, QNetwork, SketchQNetwork, make_qvalue_actor
+from torchrl_sketch.config import compose_config
+from torchrl_sketch.training.pretrain import stroke_style
 from torchrl_sketch.training.random_strokes import random_stroke_samples
 
 GAMMA = 0.9
@@ -47,7 +49,9 @@ def parser() -> argparse.ArgumentParser:
 
 def _replay_sample(batch_size: int, generator: torch.Generator, device: torch.device) -> TensorDict:
     """A replay-buffer-shaped batch: observation keys, action, and ``next`` (observation, reward, done)."""
-    samples = random_stroke_samples(max(4, batch_size // 25), generator, device=device)
+    cfg = compose_config("pretrain")
+    samples = random_stroke_samples(max(4, batch_size // 25), generator, int(cfg.pretrain.max_strokes), stroke_style(cfg),
+                                    device=device)
     index = torch.randint(len(samples) - 1, (batch_size,), generator=generator).to(device)
     current, following = samples[index], samples[index + 1]
     shape = (batch_size, 1)

@@ -3,8 +3,8 @@
 The environment stores bit-packed canvases and the pen position only (a few hundred bytes per
 environment, cheap to step and to keep in a replay buffer); the Q-network calls
 :func:`expand_observation` to get the global stream (generated canvas, reference, distance map of
-Eq. 3, colour map) and the local stream (the patch of the generated canvas around the pen; with
-``local_reference`` also the reference's patch, an option beyond the paper).
+Eq. 3, colour map) and the local stream (the patch of the generated canvas around the pen), plus the
+optional channels and time features of ``conf/model`` (options beyond the paper).
 """
 
 from __future__ import annotations
@@ -20,32 +20,58 @@ def expand_observation(
     canvas_size: int = canvas.CANVAS_SIZE,
     patch_size: int = canvas.PATCH_SIZE,
     local_reference: bool = False,
+    remaining_ink: bool = False,
+    coordinates: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Global ``[..., 4, M, M]`` and local ``[..., C, N, N]`` float32 streams of Sec. 4.1.
+    """Global ``[..., C, M, M]`` and local ``[..., c, N, N]`` float32 streams of Sec. 4.1.
 
     Reads ``"canvas"``, ``"reference"`` (packed uint8 ``[..., P]``), ``"pen"`` (int64 ``[..., 2]``,
     ``(x, y)``) and ``"pen_down"`` (bool ``[..., 1]``) with any leading batch dimensions. The local
-    patch is centred on the pen and pads outside the canvas with background (0). The paper's local
-    stream is the generated canvas' patch (``C = 1``); ``local_reference`` adds the reference's patch
-    as a second channel (``C = 2``), which shows the agent at full resolution where the ink it should
-    follow lies around the pen.
+    patch is centred on the pen and pads outside the canvas with background (0).
+
+    The paper's streams: global = (generated canvas, reference, distance map of Eq. 3, colour map),
+    local = the generated canvas' patch. Options beyond the paper, each adding channels in this order:
+
+    * ``local_reference``: the reference's patch in the local stream, so the agent sees at pixel
+      resolution where the ink it should follow lies around the pen;
+    * ``remaining_ink``: the reference ink not yet drawn (reference AND NOT canvas), in both streams:
+      what is left to do, without the network having to subtract two images;
+    * ``coordinates``: ``x / M`` and ``y / M`` planes in the global stream (CoordConv), absolute
+      positions for the stride-4 convolutions.
     """
     generated = canvas.unpack_canvas(td.get("canvas"), canvas_size).to(torch.float32)
     reference = canvas.unpack_canvas(td.get("reference"), canvas_size).to(torch.float32)
     pen = td.get("pen")
     pen_down = td.get("pen_down").to(torch.float32)
+    global_planes = [generated, reference, distance_map(pen, canvas_size), pen_down.unsqueeze(-1).expand_as(generated)]
+    local_images = [generated, reference] if local_reference else [generated]
+    if remaining_ink:
+        remaining = reference * (1.0 - generated)
+        global_planes.append(remaining)
+        local_images.append(remaining)
+    if coordinates:
+        grid = torch.arange(canvas_size, device=pen.device, dtype=torch.float32) / canvas_size
+        global_planes.append(grid.expand_as(generated))
+        global_planes.append(grid.unsqueeze(-1).expand_as(generated))
     return (
-        torch.stack(
-            [
-                generated,
-                reference,
-                distance_map(pen, canvas_size),
-                pen_down.unsqueeze(-1).expand_as(generated),
-            ],
-            dim=-3,
-        ),
-        torch.stack([local_patch(image, pen, patch_size) for image in (generated, reference)[: 1 + local_reference]], dim=-3),
+        torch.stack(global_planes, dim=-3),
+        torch.stack([local_patch(image, pen, patch_size) for image in local_images], dim=-3),
     )
+
+
+def stream_channels(local_reference: bool = False, remaining_ink: bool = False, coordinates: bool = False) -> tuple[int, int]:
+    """Channels of the global and local streams :func:`expand_observation` builds with these options."""
+    return 4 + remaining_ink + 2 * coordinates, 1 + local_reference + remaining_ink
+
+
+def time_features(step_count: torch.Tensor, total_strokes: int, pixel_strokes: int) -> torch.Tensor:
+    """``[..., 2]``: the share of the episode left, ``(T - k) / T``, and the phase (1 once ``k >= pixel_strokes``).
+
+    Episodes end after ``T = total_strokes`` steps and switch from the pixel reward to Theta at
+    ``pixel_strokes``: with these two numbers the value of a state is a function of the observation.
+    """
+    step = step_count.to(torch.float32)
+    return torch.cat([(total_strokes - step) / total_strokes, (step >= pixel_strokes).to(torch.float32)], dim=-1)
 
 
 def distance_map(pen: torch.Tensor, canvas_size: int = canvas.CANVAS_SIZE) -> torch.Tensor:

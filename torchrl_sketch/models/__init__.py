@@ -7,7 +7,15 @@ from torchrl_sketch.models.classifier import (
     load_classifier_reward,
     save_classifier,
 )
-from torchrl_sketch.models.qnet import OBSERVATION_KEYS, QNetwork, SketchQNetwork, load_agent, make_qvalue_actor
+from torchrl_sketch.models.qnet import (
+    OBSERVATION_KEYS,
+    QNetwork,
+    SketchQNetwork,
+    agent_state,
+    load_agent,
+    make_qnetwork,
+    make_qvalue_actor,
+)
 
 __all__ = [
     "OBSERVATION_KEYS",
@@ -15,9 +23,11 @@ __all__ = [
     "QNetwork",
     "SketchClassifier",
     "SketchQNetwork",
+    "agent_state",
     "load_agent",
     "load_classifier",
     "load_classifier_reward",
+    "make_qnetwork",
     "make_qvalue_actor",
     "save_classifier",
 ]

@@ -16,10 +16,12 @@ into one affine map: FC 512 would then add 1.7 M parameters and no capacity, a b
 512 at most. The last layer is affine, as Q-values are unbounded. ``hidden_activation`` switches
 FC 512's activation off for those who want the literal reading.
 
-Local stream. The paper's local network sees the generated canvas' patch only. ``local_reference``
-gives it the reference's patch as a second input channel (an option beyond the paper, off by
-default): the agent then sees at pixel resolution which reference ink around the pen is still to be
-drawn, instead of having to locate it through the stride-4 global network.
+Inputs beyond the paper (``conf/model``, all off in ``+experiment=paper``): the reference's patch in
+the local stream, a remaining-ink channel (reference AND NOT canvas) in both streams, coordinate
+planes in the global stream, and time features (share of the episode left, reward phase) fed to
+FC 512 beside the convolution features, since episodes end after ``total_strokes`` steps and switch
+reward at ``pixel_strokes``: without them the network cannot tell states that differ only in the
+step count, and its TD targets are not a function of what it sees.
 
 The 242 outputs follow :func:`torchrl_sketch.canvas.encode_action`: reshaped to ``[2, 11, 11]`` they
 are (pen up/down, patch row, patch column), aligned with the local patch.
@@ -30,16 +32,16 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
-from tensordict import TensorDict
+from tensordict import TensorDict, TensorDictBase
 from torch import nn
 from torchrl.data import Categorical
 from torchrl.modules import QValueActor
 
 from torchrl_sketch.canvas import CANVAS_SIZE, NUM_ACTIONS, PATCH_SIZE
-from torchrl_sketch.envs.observation import expand_observation
+from torchrl_sketch.envs.observation import expand_observation, stream_channels, time_features
 from torchrl_sketch.runs import load_checkpoint
 
-OBSERVATION_KEYS = ("canvas", "reference", "pen", "pen_down")
+OBSERVATION_KEYS = ("canvas", "reference", "pen", "pen_down", "step_count")
 """The environment's compact keys the actor reads (the streams are expanded inside the network)."""
 
 
@@ -50,7 +52,11 @@ def _conv_out(size: int, kernel: int, stride: int) -> int:
 class QNetwork(nn.Module):
     """Global network + local network + output network of Table 1, on expanded streams.
 
-    ``forward(global_stream [B, 4, M, M], local_patch [B, 1, N, N]) -> Q-values [B, 242]``.
+    ``forward(global_stream [B, C, M, M], local_patch [B, c, N, N], time [B, 2] | None) -> Q-values [B, 242]``.
+    The defaults are Table 1 with the paper's inputs (``C = 4``, ``c = 1``, no time features);
+    ``conf/model`` sets every option (see :func:`torchrl_sketch.envs.observation.expand_observation`
+    and :func:`~torchrl_sketch.envs.observation.time_features`). :attr:`options` records them, so a
+    checkpoint rebuilds the same network.
     """
 
     def __init__(
@@ -61,11 +67,21 @@ class QNetwork(nn.Module):
         hidden_size: int = 512,
         hidden_activation: bool = True,
         local_reference: bool = False,
+        remaining_ink: bool = False,
+        coordinates: bool = False,
+        time_features: bool = False,
+        total_strokes: int = 150,
+        pixel_strokes: int = 100,
     ) -> None:
         super().__init__()
-        self.local_reference = local_reference
+        self.options = dict(
+            canvas_size=canvas_size, patch_size=patch_size, num_actions=num_actions, hidden_size=hidden_size,
+            hidden_activation=hidden_activation, local_reference=local_reference, remaining_ink=remaining_ink,
+            coordinates=coordinates, time_features=time_features, total_strokes=total_strokes, pixel_strokes=pixel_strokes,
+        )
+        global_channels, local_channels = stream_channels(local_reference, remaining_ink, coordinates)
         self.global_network = nn.Sequential(
-            nn.Conv2d(4, 32, kernel_size=8, stride=4),
+            nn.Conv2d(global_channels, 32, kernel_size=8, stride=4),
             nn.ReLU(),
             nn.Conv2d(32, 64, kernel_size=4, stride=2),
             nn.ReLU(),
@@ -74,7 +90,7 @@ class QNetwork(nn.Module):
             nn.Flatten(),
         )
         self.local_network = nn.Sequential(
-            nn.Conv2d(1 + local_reference, 128, kernel_size=patch_size, stride=1),
+            nn.Conv2d(local_channels, 128, kernel_size=patch_size, stride=1),
             nn.ReLU(),
             nn.Flatten(),
         )
@@ -82,14 +98,41 @@ class QNetwork(nn.Module):
         if side < 1:
             raise ValueError(f"canvas_size={canvas_size} is too small for the global network (needs >= 36)")
         self.output_network = nn.Sequential(
-            nn.Linear(64 * side * side + 128, hidden_size),
+            nn.Linear(64 * side * side + 128 + 2 * time_features, hidden_size),
             nn.ReLU() if hidden_activation else nn.Identity(),
             nn.Linear(hidden_size, num_actions),
         )
 
-    def forward(self, global_stream: torch.Tensor, local_patch: torch.Tensor) -> torch.Tensor:
-        features = torch.cat([self.global_network(global_stream), self.local_network(local_patch)], dim=-1)
-        return self.output_network(features)
+    def forward(self, global_stream: torch.Tensor, local_patch: torch.Tensor, time: torch.Tensor | None = None) -> torch.Tensor:
+        features = [self.global_network(global_stream), self.local_network(local_patch)]
+        if self.options["time_features"]:
+            features.append(time.to(features[0].dtype))
+        return self.output_network(torch.cat(features, dim=-1))
+
+    def expand(self, td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """The network's three inputs from compact observations (``OBSERVATION_KEYS``, batch ``[B]``)."""
+        options = self.options
+        global_stream, local = expand_observation(
+            td, options["canvas_size"], options["patch_size"], options["local_reference"], options["remaining_ink"],
+            options["coordinates"],
+        )
+        time = (time_features(td.get("step_count"), options["total_strokes"], options["pixel_strokes"])
+                if options["time_features"] else None)
+        return global_stream, local, time
+
+
+def make_qnetwork(model_cfg, env_cfg) -> QNetwork:
+    """The Q-network ``conf/model`` describes, its time features on the episode of ``conf/env``."""
+    return QNetwork(
+        canvas_size=int(env_cfg.canvas_size),
+        hidden_activation=bool(model_cfg.hidden_activation),
+        local_reference=bool(model_cfg.local_reference),
+        remaining_ink=bool(model_cfg.remaining_ink),
+        coordinates=bool(model_cfg.coordinates),
+        time_features=bool(model_cfg.time_features),
+        total_strokes=int(env_cfg.total_strokes),
+        pixel_strokes=int(env_cfg.pixel_strokes),
+    )
 
 
 class SketchQNetwork(nn.Module):
@@ -110,31 +153,28 @@ class SketchQNetwork(nn.Module):
         self.qnet = qnet
         self.bf16 = bf16
         self._cached_inputs: tuple[tuple[torch.Tensor, int], ...] = ()
-        self._cached_streams: tuple[torch.Tensor, torch.Tensor] | None = None
+        self._cached_streams: tuple[torch.Tensor, torch.Tensor, torch.Tensor | None] | None = None
 
-    def _streams(self, *inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def _streams(self, *inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         cached = self._cached_inputs
         if len(cached) == len(inputs) and all(x is c and x._version == v for x, (c, v) in zip(inputs, cached)):
             return self._cached_streams
-        canvas, reference, pen, pen_down = inputs
         observation = TensorDict(
-            canvas=canvas.reshape(-1, canvas.shape[-1]),
-            reference=reference.reshape(-1, reference.shape[-1]),
-            pen=pen.reshape(-1, pen.shape[-1]),
-            pen_down=pen_down.reshape(-1, pen_down.shape[-1]),
-            batch_size=[canvas.shape[:-1].numel()],
+            {key: x.reshape(-1, x.shape[-1]) for key, x in zip(OBSERVATION_KEYS, inputs)},
+            batch_size=[inputs[0].shape[:-1].numel()],
         )
-        self._cached_streams = expand_observation(observation, local_reference=self.qnet.local_reference)
+        self._cached_streams = self.qnet.expand(observation)
         self._cached_inputs = tuple((x, x._version) for x in inputs)
         return self._cached_streams
 
     def forward(
-        self, canvas: torch.Tensor, reference: torch.Tensor, pen: torch.Tensor, pen_down: torch.Tensor
+        self, canvas: torch.Tensor, reference: torch.Tensor, pen: torch.Tensor, pen_down: torch.Tensor,
+        step_count: torch.Tensor,
     ) -> torch.Tensor:
         batch_shape = canvas.shape[:-1]
-        global_stream, local_patch = self._streams(canvas, reference, pen, pen_down)
+        streams = self._streams(canvas, reference, pen, pen_down, step_count)
         with torch.autocast(canvas.device.type, dtype=torch.bfloat16, enabled=self.bf16):
-            q_values = self.qnet(global_stream, local_patch)
+            q_values = self.qnet(*streams)
         return q_values.float().reshape(*batch_shape, -1)
 
 
@@ -157,25 +197,32 @@ def make_qvalue_actor(
     )
 
 
+def agent_state(actor: QValueActor) -> dict:
+    """What an agent checkpoint holds of the network: its weights and the options that rebuild it."""
+    return {"actor": actor.state_dict(), "network": dict(actor.module[0].module.qnet.options)}
+
+
 def load_agent(path: str | Path, device: torch.device | str = "cpu", bf16: bool = False) -> QValueActor:
     """The greedy Q-value actor of an agent or pre-training checkpoint.
 
     Agent checkpoints (Double-DQN) hold the actor's state dict under ``"actor"``; pre-training
-    checkpoints hold the bare Q-network's under ``"qnet"``. Either way the network is rebuilt with the
-    ``pretrain.hidden_activation`` it was trained with (default: on), as it has no weights to show it;
-    whether its local stream holds the reference patch follows from the local network's weights.
+    checkpoints hold the bare Q-network's under ``"qnet"``. ``"network"`` holds the
+    :attr:`QNetwork.options` it was built with; checkpoints written before those options existed
+    are rebuilt as the paper's network, with ``pretrain.hidden_activation`` from their config and the
+    reference patch when their local network's weights show two input channels.
     """
     path = Path(path)
     checkpoint = load_checkpoint(path, device)
     if not isinstance(checkpoint, dict) or not {"actor", "qnet"} & set(checkpoint):
         keys = sorted(checkpoint) if isinstance(checkpoint, dict) else type(checkpoint).__name__
         raise ValueError(f"{path} is not an agent checkpoint: expected a dict with key 'actor' or 'qnet', got {keys}")
-    pretrain_config = (checkpoint.get("config") or {}).get("pretrain") or {}
     weights = checkpoint.get("actor", checkpoint.get("qnet"))
-    local_weight = next(value for key, value in weights.items() if key.endswith("local_network.0.weight"))
-    qnet = QNetwork(
-        hidden_activation=bool(pretrain_config.get("hidden_activation", True)), local_reference=local_weight.shape[1] == 2
-    )
+    options = checkpoint.get("network")
+    if options is None:
+        legacy = (checkpoint.get("config") or {}).get("pretrain") or {}
+        local_weight = next(value for key, value in weights.items() if key.endswith("local_network.0.weight"))
+        options = dict(hidden_activation=bool(legacy.get("hidden_activation", True)), local_reference=local_weight.shape[1] == 2)
+    qnet = QNetwork(**options)
     if "actor" in checkpoint:
         actor = make_qvalue_actor(qnet, device=device, bf16=bf16)
         actor.load_state_dict(checkpoint["actor"])

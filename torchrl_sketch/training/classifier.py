@@ -32,6 +32,7 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
 from torchrl_sketch.canvas import CANVAS_SIZE, MAX_STEP, PATCH_SIZE, stamp_table, trace_waypoints
+from torchrl_sketch.config import to_container
 from torchrl_sketch.data import (
     PAPER_CATEGORIES,
     available_categories,
@@ -85,10 +86,10 @@ def ink_order(int_strokes: Sequence[np.ndarray], canvas_size: int = CANVAS_SIZE)
 class Augmentation:
     """How training canvases are drawn from the references (see ``conf/classifier/default.yaml``)."""
 
-    truncate_prob: float = 0.5
-    stroke_prefix_prob: float = 0.5
-    max_shift: int = 4
-    empty_prob: float = 0.02
+    truncate_prob: float
+    stroke_prefix_prob: float
+    max_shift: int
+    empty_prob: float
 
 
 class PrefixCanvases:
@@ -328,7 +329,7 @@ def run_classifier_training(cfg: DictConfig, run_dir: str | Path) -> Path:
         model.parameters(), lr=float(settings.train.lr), weight_decay=float(settings.train.weight_decay)
     )
     schedule = torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=float(settings.train.lr), total_steps=steps)
-    augmentation = Augmentation(**OmegaConf.to_object(settings.augment))
+    augmentation = Augmentation(**OmegaConf.to_container(settings.augment, resolve=True))
     labels_t = torch.as_tensor(train_labels)
 
     log_rows, order, cursor = [], rng.permutation(len(train_canvases)), 0
@@ -381,7 +382,7 @@ def run_classifier_training(cfg: DictConfig, run_dir: str | Path) -> Path:
     write_metrics(metrics, run_dir)
     plot_confusion_matrix(test["confusion_matrix"], categories, run_dir / "confusion_matrix.png")
 
-    config = OmegaConf.to_container(cfg, resolve=True)
+    config = to_container(cfg)
     checkpoint = repo_path(settings.checkpoint) if settings.checkpoint else run_dir / "classifier.pt"
     save_classifier(checkpoint, model.cpu(), categories, config=config, metrics=metrics)
     checkpoint.with_suffix(".json").write_text(json.dumps({"config": config, "metrics": metrics}, indent=2))

@@ -24,6 +24,6 @@ def training_references(cfg: DictConfig):
 
 def make_logger(cfg: DictConfig, run_dir: Path, stage: str) -> Logger | None:
     """TorchRL's CSV (default) or TensorBoard logger writing under ``run_dir/logs/<stage>``."""
-    if not cfg.logger.backend:
+    if cfg.logger.backend is None:
         return None
-    return get_logger(cfg.logger.backend, logger_name=str(run_dir / "logs"), experiment_name=stage)
+    return get_logger(str(cfg.logger.backend.value), logger_name=str(run_dir / "logs"), experiment_name=stage)

@@ -23,7 +23,8 @@ from torchrl.modules import EGreedyModule
 from torchrl.objectives import DQNLoss, HardUpdate
 
 from torchrl_sketch.envs import SketchEnv
-from torchrl_sketch.models import QNetwork, load_agent, load_classifier_reward, make_qvalue_actor
+from torchrl_sketch.config import to_container
+from torchrl_sketch.models import agent_state, load_agent, load_classifier_reward, make_qnetwork, make_qvalue_actor
 from torchrl_sketch.runs import load_checkpoint, save_checkpoint
 from torchrl_sketch.training.common import make_logger, training_references
 
@@ -57,8 +58,7 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
 
     # ---- model: the pre-trained Q-network, then epsilon-greedy exploration around it
     actor = (load_agent(pretrained, device, bf16=cfg.dqn.bf16).train() if pretrained is not None
-             else make_qvalue_actor(QNetwork(hidden_activation=cfg.pretrain.hidden_activation,
-                                             local_reference=cfg.pretrain.local_reference), device=device, bf16=cfg.dqn.bf16))
+             else make_qvalue_actor(make_qnetwork(cfg.model, cfg.env), device=device, bf16=cfg.dqn.bf16))
     make_env_fn = _EnvFactory(cfg, references, categories, classifier_path, cfg.seed)
     env = make_env_fn()
     exploration = EGreedyModule(env.action_spec, eps_init=cfg.dqn.epsilon, eps_end=cfg.dqn.epsilon, annealing_num_steps=1)
@@ -155,7 +155,7 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
 
 def _save(path, actor, loss_module, optimizer, buffer, target_updater, frames, updates, categories, cfg) -> None:
     save_checkpoint(path, {
-        "actor": actor.state_dict(),
+        **agent_state(actor),
         "loss": loss_module.state_dict(),
         "optimizer": optimizer.state_dict(),
         "buffer": buffer.state_dict(),
@@ -164,5 +164,5 @@ def _save(path, actor, loss_module, optimizer, buffer, target_updater, frames, u
         "updates": updates,
         "rng": torch.get_rng_state(),
         "categories": categories,
-        "config": OmegaConf.to_container(cfg, resolve=True),
+        "config": to_container(cfg),
     })

@@ -40,7 +40,8 @@ from tqdm import tqdm
 
 from torchrl_sketch.data import build_references, paper_test_drawings
 from torchrl_sketch.envs import SketchEnv, run_episodes
-from torchrl_sketch.models.qnet import OBSERVATION_KEYS, QNetwork, SketchQNetwork, make_qvalue_actor
+from torchrl_sketch.config import to_container
+from torchrl_sketch.models.qnet import OBSERVATION_KEYS, SketchQNetwork, make_qnetwork, make_qvalue_actor
 from torchrl_sketch.runs import load_checkpoint, save_checkpoint
 from torchrl_sketch.training.common import make_logger, training_references
 from torchrl_sketch.training.expert import expert_samples, with_expert_actions
@@ -58,18 +59,9 @@ def _generator(seed: int, stream: int, index: int = 0) -> torch.Generator:
     return torch.Generator().manual_seed(int(state[0]) << 32 | int(state[1]))
 
 
-def _style(cfg: DictConfig) -> StrokeStyle:
+def stroke_style(cfg: DictConfig) -> StrokeStyle:
+    """The random-reference style of ``pretrain.style``."""
     return StrokeStyle(**OmegaConf.to_container(cfg.pretrain.style, resolve=True))
-
-
-def load_pretrained_qnet(path: str | Path, map_location: str | torch.device = "cpu") -> QNetwork:
-    """The pre-trained :class:`QNetwork` of a pre-training checkpoint (for Double-DQN to start from)."""
-    payload = load_checkpoint(Path(path), map_location)
-    if "qnet" not in payload:
-        raise KeyError(f"{path} is not a pre-training checkpoint: it has keys {sorted(payload)}, expected 'qnet'")
-    qnet = QNetwork(hidden_activation=payload["config"]["pretrain"]["hidden_activation"])
-    qnet.load_state_dict(payload["qnet"])
-    return qnet
 
 
 def supervised_loss(network: SketchQNetwork, batch: TensorDict) -> tuple[torch.Tensor, torch.Tensor]:
@@ -157,10 +149,9 @@ def run_pretraining(cfg: DictConfig, run_dir: Path) -> Path:
     torch.set_num_threads(int(cfg.threads))
     torch.manual_seed(int(cfg.seed))
     device = torch.device(cfg.device)
-    style = _style(cfg)
+    style = stroke_style(cfg)
 
-    network = SketchQNetwork(QNetwork(hidden_activation=bool(pretrain.hidden_activation), local_reference=bool(pretrain.local_reference)),
-                             bf16=bool(pretrain.bf16)).to(device)
+    network = SketchQNetwork(make_qnetwork(cfg.model, cfg.env), bf16=bool(pretrain.bf16)).to(device)
     # The fused kernel updates all 10 parameter tensors in one pass: ~6x faster than the default on CPU.
     optimizer = torch.optim.Adam(network.parameters(), lr=float(pretrain.lr), fused=True)
     start_epoch, metrics = 0, {}
@@ -189,9 +180,10 @@ def run_pretraining(cfg: DictConfig, run_dir: Path) -> Path:
             {
                 "qnet": network.qnet.state_dict(),
                 "actor": make_qvalue_actor(network.qnet, device=device).state_dict(),
+                "network": dict(network.qnet.options),
                 "optimizer": optimizer.state_dict(),
                 "epoch": epoch,
-                "config": OmegaConf.to_container(cfg, resolve=True),
+                "config": to_container(cfg),
                 "metrics": metrics,
             },
         )

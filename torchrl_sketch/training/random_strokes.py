@@ -36,13 +36,13 @@ SAMPLE_KEYS = ("canvas", "reference", "pen", "pen_down", "step_count", "action")
 
 @dataclass(frozen=True)
 class StrokeStyle:
-    """How random references look; the defaults give line drawings of a few straight-ish strokes."""
+    """How random references look (values: ``pretrain.style`` in ``conf/pretrain/paper.yaml``)."""
 
-    lift_probability: float = 0.05
+    lift_probability: float
     """Chance, per pen-down move, to lift the pen and jump to a new random point."""
-    turn_probability: float = 0.3
+    turn_probability: float
     """Chance, per pen-down move, to draw a new direction instead of repeating the previous move."""
-    long_move_bias: float = 2.0
+    long_move_bias: float
     """A new move ``(dx, dy)`` is drawn with weight ``max(|dx|, |dy|) ** long_move_bias``."""
 
     def __post_init__(self) -> None:
@@ -67,8 +67,8 @@ def _move_weights(long_move_bias: float, max_step: int) -> tuple[torch.Tensor, t
 def draw_random_references(
     num_references: int,
     generator: torch.Generator,
-    max_strokes: int = 100,
-    style: StrokeStyle = StrokeStyle(),
+    max_strokes: int,
+    style: StrokeStyle,
     canvas_size: int = CANVAS_SIZE,
     device: torch.device | str = "cpu",
 ) -> TensorDict:
@@ -186,8 +186,8 @@ def supervised_samples(references: TensorDict) -> TensorDict:
 def random_stroke_samples(
     num_references: int,
     generator: torch.Generator,
-    max_strokes: int = 100,
-    style: StrokeStyle = StrokeStyle(),
+    max_strokes: int,
+    style: StrokeStyle,
     device: torch.device | str = "cpu",
 ) -> TensorDict:
     """Supervised samples of ``num_references`` fresh random references (about ``max_strokes / 2`` each)."""

@@ -1,0 +1,59 @@
+"""Configs are checked when they are composed: a bad value names its key and what is allowed."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+from hydra.errors import ConfigCompositionException
+
+from torchrl_sketch.config import ConfigError, compose_config
+from torchrl_sketch.runs import REPO_ROOT
+
+ENTRY_POINTS = ("train", "pretrain", "train_classifier", "evaluate")
+
+
+@pytest.mark.parametrize("name", ENTRY_POINTS)
+def test_every_entry_point_config_composes_and_validates(name):
+    compose_config(name)
+
+
+def _cause(error: BaseException) -> str:
+    return str(error.__cause__ or error)
+
+
+def test_unknown_choice_names_the_allowed_values():
+    with pytest.raises(ConfigCompositionException) as error:
+        compose_config("train", ["pretrain.source=foo"])
+    assert "pretrain.source" in _cause(error.value)
+    assert "random_strokes, expert, dagger" in _cause(error.value)
+
+
+def test_wrong_type_and_unknown_key_fail_at_composition():
+    with pytest.raises(ConfigCompositionException) as error:
+        compose_config("train", ["data.train_size=abc"])
+    assert "data.train_size" in _cause(error.value) and "abc" in _cause(error.value)
+    with pytest.raises(ConfigCompositionException, match="dqn.gama"):
+        compose_config("train", ["dqn.gama=0.5"])
+
+
+def test_out_of_range_values_are_all_listed():
+    with pytest.raises(ConfigError) as error:
+        compose_config("train", ["env.total_strokes=-5", "dqn.epsilon=1.5", "device=gpu"])
+    message = str(error.value)
+    assert "env.total_strokes=-5: expected a number > 0" in message
+    assert "dqn.epsilon=1.5: expected a number in [0, 1]" in message
+    assert "device='gpu'" in message
+
+
+def test_the_command_line_fails_before_loading_any_data(tmp_path):
+    """A bad override stops the real entry point at once, even with no data root at all."""
+    result = subprocess.run(
+        [sys.executable, "-m", "torchrl_sketch.train", "env.total_strokes=-5", f"data.root={tmp_path / 'absent'}",
+         f"hydra.run.dir={tmp_path / 'run'}"],
+        cwd=REPO_ROOT, capture_output=True, text=True, timeout=120,
+    )
+    assert result.returncode != 0
+    assert "env.total_strokes=-5: expected a number > 0" in result.stderr
+    assert "data root" not in result.stderr

@@ -1,0 +1,394 @@
+"""Config schemas: the type and allowed values of every setting, checked when Hydra composes a config.
+
+The values themselves live once, in ``conf/*.yaml``; the dataclasses here carry no defaults (every
+field is ``MISSING``), so they cannot disagree with the YAML. Each YAML group file starts with
+``defaults: [schema, _self_]`` and each entry point's primary config with ``defaults: [<entry>_schema,
+...]``, which makes Hydra type-check every value and override while composing: ``pretrain.source=foo``
+or ``data.train_size=abc`` fail before any code runs, naming the key, the value and what is allowed.
+
+Checks that a type cannot express (ranges, one setting against another) are in :func:`validate`,
+which every entry point calls on the composed config before it loads any data.
+
+Importing this module registers the schemas in Hydra's ``ConfigStore``; the entry points import it,
+and so does any script that composes the project's configs itself.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from enum import Enum
+from pathlib import Path
+from typing import Any, Optional
+
+import torch
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING, DictConfig, OmegaConf
+
+
+class ConfigError(ValueError):
+    """A composed config holds a value outside what its key allows."""
+
+
+# ------------------------------------------------------------------------------------ choices
+class PretrainSource(str, Enum):
+    """Where pre-training's (observation, action) pairs come from."""
+
+    random_strokes = "random_strokes"  # the paper: canvases of random agent moves
+    expert = "expert"                  # the closed-loop expert redrawing the train sketches
+    dagger = "dagger"                  # DAgger: the learner's own states, labelled by the expert
+
+
+class LossFunction(str, Enum):
+    """TD error penalty of ``DQNLoss``."""
+
+    l1 = "l1"
+    l2 = "l2"
+    smooth_l1 = "smooth_l1"
+
+
+class LoggerBackend(str, Enum):
+    """TorchRL logger behind the metrics (``logger.backend=null``: none)."""
+
+    csv = "csv"
+    tensorboard = "tensorboard"
+
+
+# ------------------------------------------------------------------------------------- groups
+@dataclass
+class DataConfig:
+    root: Optional[str] = MISSING
+    train_categories: list[str] = MISSING
+    test_categories: list[str] = MISSING
+    test_fraction: float = MISSING
+    train_size: int = MISSING
+    seed: int = MISSING
+    limit_per_category: Optional[int] = MISSING
+    canvas_size: int = MISSING
+    margin: int = MISSING
+
+
+@dataclass
+class EnvConfig:
+    _target_: str = MISSING
+    device: str = MISSING
+    pixel_strokes: int = MISSING
+    total_strokes: int = MISSING
+    similarity_scale: float = MISSING
+    step_penalty: float = MISSING
+    slow_threshold: int = MISSING
+    canvas_size: int = MISSING
+    seed: int = MISSING
+    carry_keys: list[str] = MISSING
+
+
+@dataclass
+class ModelConfig:
+    hidden_activation: bool = MISSING
+    local_reference: bool = MISSING
+    remaining_ink: bool = MISSING
+    coordinates: bool = MISSING
+    time_features: bool = MISSING
+
+
+@dataclass
+class ClassifierModelConfig:
+    channels: list[int] = MISSING
+    dropout: float = MISSING
+
+
+@dataclass
+class ClassifierTrainConfig:
+    steps: int = MISSING
+    batch_size: int = MISSING
+    lr: float = MISSING
+    weight_decay: float = MISSING
+    log_interval: int = MISSING
+
+
+@dataclass
+class ClassifierAugmentConfig:
+    truncate_prob: float = MISSING
+    stroke_prefix_prob: float = MISSING
+    max_shift: int = MISSING
+    empty_prob: float = MISSING
+
+
+@dataclass
+class ClassifierEvalConfig:
+    batch_size: int = MISSING
+    prefix_fraction: float = MISSING
+
+
+@dataclass
+class ClassifierConfig:
+    categories: Any = MISSING  # "paper" | "all" | a list of names (checked in validate)
+    max_per_category: Optional[int] = MISSING
+    test_fraction: float = MISSING
+    checkpoint: Optional[str] = MISSING
+    model: ClassifierModelConfig = MISSING
+    train: ClassifierTrainConfig = MISSING
+    augment: ClassifierAugmentConfig = MISSING
+    eval: ClassifierEvalConfig = MISSING
+
+
+@dataclass
+class StrokeStyleConfig:
+    lift_probability: float = MISSING
+    turn_probability: float = MISSING
+    long_move_bias: float = MISSING
+
+
+@dataclass
+class PretrainEvalConfig:
+    interval: int = MISSING
+    heldout_references: int = MISSING
+    sketches_per_category: int = MISSING
+    read_per_category: int = MISSING
+
+
+@dataclass
+class PretrainConfig:
+    source: PretrainSource = MISSING
+    epochs: int = MISSING
+    batch_size: int = MISSING
+    lr: float = MISSING
+    max_strokes: int = MISSING
+    total_strokes: int = MISSING
+    references_per_refresh: int = MISSING
+    refresh_every: int = MISSING
+    style: StrokeStyleConfig = MISSING
+    bf16: bool = MISSING
+    log_interval: int = MISSING
+    checkpoint_interval: int = MISSING
+    progress: bool = MISSING
+    eval: PretrainEvalConfig = MISSING
+
+
+@dataclass
+class DQNConfig:
+    pixel_strokes: int = MISSING
+    total_strokes: int = MISSING
+    max_total_strokes: int = MISSING
+    gamma: float = MISSING
+    epsilon: float = MISSING
+    buffer_size: int = MISSING
+    batch_size: int = MISSING
+    target_update: int = MISSING
+    loss_function: LossFunction = MISSING
+    prioritized: bool = MISSING
+    updates_per_batch: int = MISSING
+    bf16: bool = MISSING
+    checkpoint_interval: int = MISSING
+
+
+@dataclass
+class EvalConfig:
+    categories: Optional[list[str]] = MISSING
+    per_category: int = MISSING
+    figures: bool = MISSING
+
+
+# -------------------------------------------------------------------------- entry-point roots
+@dataclass
+class LoggerConfig:
+    backend: Optional[LoggerBackend] = MISSING
+
+
+@dataclass
+class TrainLoggerConfig(LoggerConfig):
+    log_interval: int = MISSING
+
+
+@dataclass
+class StagesConfig:
+    classifier: Optional[str] = MISSING
+    pretrain: Optional[str] = MISSING
+    dqn: bool = MISSING
+    evaluate: bool = MISSING
+
+
+@dataclass
+class OptimConfig:
+    lr: float = MISSING
+
+
+@dataclass
+class CollectorConfig:
+    num_envs: int = MISSING
+    frames_per_batch: int = MISSING
+    init_random_frames: int = MISSING
+    num_workers: int = MISSING
+
+
+@dataclass
+class RunConfig:
+    """Keys every training and evaluation entry point has."""
+
+    seed: int = MISSING
+    device: str = MISSING
+    threads: int = MISSING
+
+
+@dataclass
+class TrainClassifierRoot(RunConfig):
+    data: DataConfig = MISSING
+    classifier: ClassifierConfig = MISSING
+
+
+@dataclass
+class PretrainRoot(RunConfig):
+    data: DataConfig = MISSING
+    env: EnvConfig = MISSING
+    model: ModelConfig = MISSING
+    pretrain: PretrainConfig = MISSING
+    dqn: DQNConfig = MISSING
+    resume: bool = MISSING
+    logger: LoggerConfig = MISSING
+
+
+@dataclass
+class TrainRoot(PretrainRoot):
+    classifier: ClassifierConfig = MISSING
+    eval: EvalConfig = MISSING
+    stages: StagesConfig = MISSING
+    optim: OptimConfig = MISSING
+    collector: CollectorConfig = MISSING
+    logger: TrainLoggerConfig = MISSING
+
+
+@dataclass
+class EvaluateRoot(RunConfig):
+    data: DataConfig = MISSING
+    env: EnvConfig = MISSING
+    dqn: DQNConfig = MISSING
+    classifier: ClassifierConfig = MISSING
+    eval: EvalConfig = MISSING
+    checkpoint: Optional[str] = MISSING
+    pretrained: Optional[str] = MISSING
+
+
+GROUP_SCHEMAS = {
+    "data": DataConfig,
+    "env": EnvConfig,
+    "model": ModelConfig,
+    "classifier": ClassifierConfig,
+    "pretrain": PretrainConfig,
+    "dqn": DQNConfig,
+    "eval": EvalConfig,
+}
+ROOT_SCHEMAS = {
+    "train_schema": TrainRoot,
+    "pretrain_schema": PretrainRoot,
+    "train_classifier_schema": TrainClassifierRoot,
+    "evaluate_schema": EvaluateRoot,
+}
+
+
+def register_schemas() -> None:
+    """Store every schema in Hydra's ``ConfigStore`` (``<group>/schema``, ``<entry>_schema``)."""
+    store = ConfigStore.instance()
+    for group, node in GROUP_SCHEMAS.items():
+        store.store(group=group, name="schema", node=node)
+    for name, node in ROOT_SCHEMAS.items():
+        store.store(name=name, node=node)
+
+
+register_schemas()
+
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+
+
+def compose_config(config_name: str, overrides: Sequence[str] = ()) -> DictConfig:
+    """Compose ``conf/<config_name>.yaml`` with overrides, as the command line would, and validate it.
+
+    For scripts, benchmarks and tests that need the project's settings without a Hydra entry point.
+    """
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return validate(compose(config_name=config_name, overrides=list(overrides)))
+
+
+# ------------------------------------------------------------------------------ value checks
+def to_container(cfg: DictConfig) -> dict[str, Any]:
+    """The resolved config as plain Python values (enums as strings): for JSON and checkpoints."""
+    return OmegaConf.to_container(cfg, resolve=True, enum_to_str=True)
+
+
+def _check(errors: list[str], cfg: DictConfig, key: str, ok, expected: str) -> None:
+    value = OmegaConf.select(cfg, key, default=None)
+    if value is not None and not ok(value):
+        errors.append(f"{key}={value!r}: expected {expected}")
+
+
+def _positive(value) -> bool:
+    return value > 0
+
+
+def _non_negative(value) -> bool:
+    return value >= 0
+
+
+def _probability(value) -> bool:
+    return 0.0 <= value <= 1.0
+
+
+POSITIVE = (
+    "threads", "data.train_size", "data.canvas_size", "env.total_strokes", "env.similarity_scale",
+    "env.slow_threshold", "dqn.total_strokes", "dqn.max_total_strokes", "dqn.buffer_size", "dqn.batch_size",
+    "dqn.target_update", "dqn.updates_per_batch", "dqn.checkpoint_interval", "optim.lr",
+    "pretrain.epochs", "pretrain.batch_size", "pretrain.lr", "pretrain.max_strokes", "pretrain.total_strokes",
+    "pretrain.references_per_refresh", "pretrain.refresh_every", "pretrain.log_interval",
+    "pretrain.checkpoint_interval", "pretrain.eval.interval", "pretrain.eval.heldout_references",
+    "pretrain.eval.sketches_per_category", "pretrain.eval.read_per_category", "collector.num_envs",
+    "collector.frames_per_batch", "logger.log_interval", "eval.per_category", "classifier.train.steps",
+    "classifier.train.batch_size", "classifier.train.lr", "classifier.eval.batch_size",
+    "data.limit_per_category", "classifier.max_per_category",
+)
+NON_NEGATIVE = (
+    "data.margin", "env.step_penalty", "env.pixel_strokes", "dqn.pixel_strokes", "collector.init_random_frames",
+    "collector.num_workers", "classifier.train.weight_decay", "classifier.augment.max_shift",
+    "pretrain.style.long_move_bias",
+)
+PROBABILITIES = (
+    "data.test_fraction", "dqn.gamma", "dqn.epsilon", "classifier.test_fraction", "classifier.model.dropout",
+    "classifier.augment.truncate_prob", "classifier.augment.stroke_prefix_prob", "classifier.augment.empty_prob",
+    "classifier.eval.prefix_fraction", "pretrain.style.lift_probability", "pretrain.style.turn_probability",
+)
+
+
+def validate(cfg: DictConfig) -> DictConfig:
+    """Check ranges and cross-setting rules of a composed config; raise :class:`ConfigError` listing all.
+
+    Called by every entry point first, so a bad override fails in a second, not after pre-training.
+    """
+    errors: list[str] = []
+    for key in POSITIVE:
+        _check(errors, cfg, key, _positive, "a number > 0")
+    for key in NON_NEGATIVE:
+        _check(errors, cfg, key, _non_negative, "a number >= 0")
+    for key in PROBABILITIES:
+        _check(errors, cfg, key, _probability, "a number in [0, 1]")
+    _check(errors, cfg, "device", _is_device, "a torch device such as cpu or cuda")
+    pixel, total = OmegaConf.select(cfg, "env.pixel_strokes"), OmegaConf.select(cfg, "env.total_strokes")
+    if pixel is not None and total is not None and pixel > total:
+        errors.append(f"env.pixel_strokes={pixel} > env.total_strokes={total} (from dqn.*): the pixel-reward steps "
+                      "are the first part of an episode, so expected pixel_strokes <= total_strokes")
+    canvas_size = OmegaConf.select(cfg, "data.canvas_size")
+    if canvas_size is not None and canvas_size < 36:
+        errors.append(f"data.canvas_size={canvas_size}: the global network of Table 1 needs at least 36 pixels")
+    categories = OmegaConf.select(cfg, "classifier.categories")
+    if categories is not None and not (categories in ("paper", "all") or OmegaConf.is_list(categories)):
+        errors.append(f"classifier.categories={categories!r}: expected 'paper', 'all' or a list of category names")
+    if errors:
+        raise ConfigError("invalid config:\n  " + "\n  ".join(errors))
+    return cfg
+
+
+def _is_device(value) -> bool:
+    try:
+        torch.device(str(value))
+    except (RuntimeError, TypeError):
+        return False
+    return True
