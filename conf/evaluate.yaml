@@ -7,6 +7,7 @@ defaults:
   - data: quickdraw
   - env: sketch
   - dqn: paper
+  - expert: default
   - classifier: default   # only its checkpoint is read here (the file train_classifier writes)
   - eval: default
   - _self_

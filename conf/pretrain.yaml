@@ -4,6 +4,7 @@ defaults:
   - data: quickdraw
   - env: sketch        # the episode the pre-trained agent is evaluated in
   - model: paper
+  - expert: default
   - pretrain: paper
   - dqn: paper         # the episode's pixel and classifier phases (env interpolates them)
   - _self_

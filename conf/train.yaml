@@ -5,6 +5,7 @@ defaults:
   - data: quickdraw
   - env: sketch
   - model: paper
+  - expert: default
   - classifier: default
   - pretrain: paper
   - dqn: paper

@@ -30,7 +30,7 @@ from torchrl_sketch.data import (
     drawing_to_stroke3,
     iter_drawings,
     load_category,
-    paper_test_drawings,
+    first_test_drawings,
     paper_train_drawings,
     rasterize,
     resolve_root,
@@ -295,11 +295,14 @@ def test_paper_train_set_larger_than_the_data_is_an_error(quickdraw_root):
         paper_train_drawings(quickdraw_root, train_size=3000, test_fraction=0.2)
 
 
-def test_paper_test_sets_hold_test_split_and_unseen_categories(quickdraw_root):
-    test_sets = paper_test_drawings(quickdraw_root, limit_per_category=40)
-    assert list(test_sets) == list(PAPER_CATEGORIES)
-    assert all(split_of(d.key_id) == "test" for c in PAPER_TRAIN_CATEGORIES for d in test_sets[c])
-    assert all(len(test_sets[c]) == 40 for c in PAPER_TEST_CATEGORIES)
+def test_evaluation_sketches_are_the_first_of_each_test_split(quickdraw_root):
+    chosen = first_test_drawings(quickdraw_root, PAPER_CATEGORIES, 6)
+    assert [d.category for d in chosen] == [c for c in PAPER_CATEGORIES for _ in range(6)]
+    assert all(split_of(d.key_id) == "test" for d in chosen)
+    fewer = first_test_drawings(quickdraw_root, PAPER_CATEGORIES, 2)
+    assert [d.key_id for d in fewer] == [d.key_id for i, d in enumerate(chosen) if i % 6 < 2], "a smaller set is a subset"
+    with pytest.raises(ValueError, match="'book' has no test-split drawing among the 3 read"):
+        first_test_drawings(quickdraw_root, ["book"], 1, limit_per_category=3)
 
 
 # ------------------------------------------------------------------------------------ rasterisation

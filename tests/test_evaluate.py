@@ -32,7 +32,7 @@ from torchrl_sketch.evaluation.table3 import PAPER_TABLE3
 from torchrl_sketch.models.classifier import SketchClassifier, save_classifier
 from torchrl_sketch.models.qnet import QNetwork, make_qvalue_actor
 from torchrl_sketch.runs import save_checkpoint
-from torchrl_sketch.training.expert import EXPERT_KEY, expert_policy, with_expert_actions
+from torchrl_sketch.training.expert import build_expert, expert_policy
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 CATEGORIES = ["book", "dog"]
@@ -160,10 +160,9 @@ def test_waypoint_files_replay_to_the_scores_of_the_table(run_dir, official_root
 def test_expert_waypoints_replay_to_the_recorded_canvas(quickdraw_root):
     drawings = [d for c in CATEGORIES for d in split_drawings(load_category(quickdraw_root, c), "test")[:2]]
     references = build_references(drawings, CATEGORIES)
-    references = with_expert_actions(references, [drawing_to_canvas(d) for d in drawings], 150)
-    env = SketchEnv(references, batch_size=len(drawings), pixel_strokes=150, total_strokes=150, seed=0,
-                    carry_keys=(EXPERT_KEY,))
-    episodes = run_episodes(env, expert_policy())
+    expert = build_expert(references, [drawing_to_canvas(d) for d in drawings], 150, min_gain=2)
+    env = SketchEnv(references, batch_size=len(drawings), pixel_strokes=150, total_strokes=150, seed=0)
+    episodes = run_episodes(env, expert_policy(expert))
     assert bool((episodes.similarity > 0.9).all()), episodes.similarity
     for row in range(len(drawings)):
         single = references[row : row + 1]

@@ -75,7 +75,6 @@ def _config(tmp_path: Path, *overrides: str):
                 "pretrain.log_interval=25",
                 "pretrain.eval.heldout_references=16",
                 "pretrain.eval.sketches_per_category=1",
-                "pretrain.eval.read_per_category=15",
                 "pretrain.progress=false",
                 "pretrain.total_strokes=20",
                 "threads=1",

@@ -144,7 +144,15 @@ class PretrainEvalConfig:
     interval: int = MISSING
     heldout_references: int = MISSING
     sketches_per_category: int = MISSING
-    read_per_category: int = MISSING
+
+
+@dataclass
+class DaggerConfig:
+    iterations: int = MISSING
+    rollouts_per_iteration: int = MISSING
+    beta_start: float = MISSING
+    beta_decay: float = MISSING
+    dataset_cap: int = MISSING
 
 
 @dataclass
@@ -163,6 +171,12 @@ class PretrainConfig:
     checkpoint_interval: int = MISSING
     progress: bool = MISSING
     eval: PretrainEvalConfig = MISSING
+    dagger: DaggerConfig = MISSING
+
+
+@dataclass
+class ExpertConfig:
+    min_gain: int = MISSING
 
 
 @dataclass
@@ -241,6 +255,7 @@ class PretrainRoot(RunConfig):
     data: DataConfig = MISSING
     env: EnvConfig = MISSING
     model: ModelConfig = MISSING
+    expert: ExpertConfig = MISSING
     pretrain: PretrainConfig = MISSING
     dqn: DQNConfig = MISSING
     resume: bool = MISSING
@@ -263,6 +278,7 @@ class EvaluateRoot(RunConfig):
     env: EnvConfig = MISSING
     dqn: DQNConfig = MISSING
     classifier: ClassifierConfig = MISSING
+    expert: ExpertConfig = MISSING
     eval: EvalConfig = MISSING
     checkpoint: Optional[str] = MISSING
     pretrained: Optional[str] = MISSING
@@ -272,6 +288,7 @@ GROUP_SCHEMAS = {
     "data": DataConfig,
     "env": EnvConfig,
     "model": ModelConfig,
+    "expert": ExpertConfig,
     "classifier": ClassifierConfig,
     "pretrain": PretrainConfig,
     "dqn": DQNConfig,
@@ -341,7 +358,8 @@ POSITIVE = (
     "pretrain.epochs", "pretrain.batch_size", "pretrain.lr", "pretrain.max_strokes", "pretrain.total_strokes",
     "pretrain.references_per_refresh", "pretrain.refresh_every", "pretrain.log_interval",
     "pretrain.checkpoint_interval", "pretrain.eval.interval", "pretrain.eval.heldout_references",
-    "pretrain.eval.sketches_per_category", "pretrain.eval.read_per_category", "collector.num_envs",
+    "pretrain.eval.sketches_per_category", "pretrain.dagger.iterations", "pretrain.dagger.rollouts_per_iteration",
+    "pretrain.dagger.dataset_cap", "expert.min_gain", "collector.num_envs",
     "collector.frames_per_batch", "logger.log_interval", "eval.per_category", "classifier.train.steps",
     "classifier.train.batch_size", "classifier.train.lr", "classifier.eval.batch_size",
     "data.limit_per_category", "classifier.max_per_category",
@@ -355,6 +373,7 @@ PROBABILITIES = (
     "data.test_fraction", "dqn.gamma", "dqn.epsilon", "classifier.test_fraction", "classifier.model.dropout",
     "classifier.augment.truncate_prob", "classifier.augment.stroke_prefix_prob", "classifier.augment.empty_prob",
     "classifier.eval.prefix_fraction", "pretrain.style.lift_probability", "pretrain.style.turn_probability",
+    "pretrain.dagger.beta_start", "pretrain.dagger.beta_decay",
 )
 
 

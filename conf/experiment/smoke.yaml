@@ -17,7 +17,6 @@ pretrain:
     interval: 40
     heldout_references: 8
     sketches_per_category: 1
-    read_per_category: 40
 collector:
   num_envs: 4
   frames_per_batch: 32

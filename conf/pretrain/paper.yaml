@@ -3,7 +3,7 @@ defaults:
   - schema    # types and allowed values: torchrl_sketch/config.py
   - _self_
 
-source: random_strokes      # random_strokes (the paper) | expert: the expert tracer's demonstrations on train sketches
+source: random_strokes      # random_strokes (the paper) | expert: the expert's demonstrations | dagger
 epochs: 60000               # 60e3 epochs; one epoch = one Adam step on batch_size samples
 batch_size: 128
 lr: 1.0e-5
@@ -22,5 +22,10 @@ progress: true              # tqdm progress bar
 eval:
   interval: 5000            # epochs between evaluations (and at the end)
   heldout_references: 128   # fixed held-out random references (own seed stream) for action accuracy
-  sketches_per_category: 8  # real test sketches per paper category for the greedy rollout
-  read_per_category: 80     # drawings read per category file to find them (train categories keep ~20%)
+  sketches_per_category: 8  # real test sketches per paper category for the greedy rollout (a subset of Table 3's)
+dagger:                     # source=dagger (training/dagger.py); epochs are spread evenly over the iterations
+  iterations: 8
+  rollouts_per_iteration: 1000  # train sketches the learner redraws per iteration (one episode of env.total_strokes each)
+  beta_start: 1.0           # iteration i takes the expert's action with probability beta_start * beta_decay ** i
+  beta_decay: 0.5
+  dataset_cap: 1200000      # aggregated samples kept (the oldest dropped); ~0.9 kB each

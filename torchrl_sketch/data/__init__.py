@@ -30,10 +30,10 @@ from torchrl_sketch.data.splits import (
     PAPER_TEST_CATEGORIES,
     PAPER_TRAIN_CATEGORIES,
     PAPER_TRAIN_SIZE,
-    paper_test_drawings,
     paper_train_drawings,
     split_drawings,
     split_of,
+    first_test_drawings,
 )
 from torchrl_sketch.data.stats import category_stats, sketch_stats, stroke_length
 
@@ -56,7 +56,6 @@ __all__ = [
     "drawing_to_stroke3",
     "iter_drawings",
     "load_category",
-    "paper_test_drawings",
     "paper_train_drawings",
     "rasterize",
     "resolve_root",
@@ -66,4 +65,5 @@ __all__ = [
     "split_of",
     "stroke3_to_drawing",
     "stroke_length",
+    "first_test_drawings",
 ]

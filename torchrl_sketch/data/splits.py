@@ -85,19 +85,28 @@ def paper_train_drawings(
     return [d for drawings, n in zip(ranked, per_category) for d in drawings[:n]]
 
 
-def paper_test_drawings(
-    root: str | Path | None = None,
-    limit_per_category: int | None = None,
+def first_test_drawings(
+    root: str | Path | None,
+    categories: Sequence[str],
+    per_category: int,
     test_fraction: float = DEFAULT_TEST_FRACTION,
-) -> dict[str, list[Drawing]]:
-    """Evaluation drawings per category: the test split of the 8 train categories, all of the 5 others.
+    limit_per_category: int | None = None,
+) -> list[Drawing]:
+    """The evaluation sketches: the first ``per_category`` test-split drawings of each category, in order.
 
-    ``limit_per_category`` caps the drawings read from each file (``None``: the whole file).
+    Table 3 and every periodic evaluation during training use this rule, so a smaller
+    ``per_category`` gives a subset of Table 3's sketches.
     """
-    test_sets = {}
-    for category in PAPER_CATEGORIES:
-        drawings = load_category(root, category, limit=limit_per_category)
-        if category in PAPER_TRAIN_CATEGORIES:
-            drawings = split_drawings(drawings, "test", test_fraction)
-        test_sets[category] = drawings
-    return test_sets
+    if per_category < 1:
+        raise ValueError(f"per_category must be >= 1, got {per_category}")
+    chosen = []
+    for category in categories:
+        read = load_category(root, category, limit=limit_per_category)
+        drawings = split_drawings(read, "test", test_fraction)[:per_category]
+        if not drawings:
+            raise ValueError(
+                f"category {category!r} has no test-split drawing among the {len(read)} read "
+                f"(data.limit_per_category={limit_per_category}, data.test_fraction={test_fraction})"
+            )
+        chosen.extend(drawings)
+    return chosen

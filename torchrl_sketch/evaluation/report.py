@@ -6,7 +6,7 @@ consistency, for categories the agent never saw as well. Three policies redraw t
 Double-DQN episode (``dqn.pixel_strokes`` steps rewarded by pixel similarity, up to
 ``dqn.total_strokes`` rewarded by ``Theta``), each in one batched environment holding every
 sketch: the agent (argmax Q), the same network before Double-DQN (the pre-training checkpoint)
-and the expert tracer that retraces the reference's own strokes (the budget's ceiling).
+and the closed-loop expert that redraws the reference's own strokes (the budget's ceiling).
 
 Categories the classifier was not trained on have no ``Theta``: their classifier-phase rewards
 are NaN, so ``reward`` and ``theta_reward`` are NaN there while ``pixel_reward`` is still reported.
@@ -32,17 +32,17 @@ from torchrl_sketch.data import (
     Drawing,
     build_references,
     category_stats,
-    drawing_to_canvas,
     load_category,
     sketch_stats,
-    split_drawings,
+    first_test_drawings,
 )
 from torchrl_sketch.envs import Episodes, run_episodes
 from torchrl_sketch.evaluation import figures, table3
 from torchrl_sketch.models import load_agent
 from torchrl_sketch.models.classifier import ClassifierReward, load_classifier
 from torchrl_sketch.runs import load_checkpoint, write_json_atomic
-from torchrl_sketch.training.expert import EXPERT_KEY, expert_policy, with_expert_actions
+from torchrl_sketch.training.common import make_expert
+from torchrl_sketch.training.expert import expert_policy
 
 
 class KnownCategoryTheta:
@@ -75,23 +75,13 @@ class KnownCategoryTheta:
 
 def evaluation_sketches(cfg: DictConfig, categories: Sequence[str]) -> tuple[list[Drawing], dict[str, dict]]:
     """The evaluated drawings (category by category) and each category's whole-file figures."""
-    per_category = int(cfg.eval.per_category)
-    if per_category < 1:
-        raise ValueError(f"eval.per_category must be >= 1, got {per_category}")
     repeated = sorted({name for name in categories if list(categories).count(name) > 1})
     if repeated:
         raise ValueError(f"eval.categories lists {repeated} more than once")
-    drawings, category_figures = [], {}
-    for category in categories:
-        everything = load_category(cfg.data.root, category, limit=cfg.data.limit_per_category)
-        chosen = split_drawings(everything, "test", cfg.data.test_fraction)[:per_category]
-        if not chosen:
-            raise ValueError(
-                f"category {category!r} has no test-split drawing among the {len(everything)} read "
-                f"(data.limit_per_category={cfg.data.limit_per_category}, data.test_fraction={cfg.data.test_fraction})"
-            )
-        drawings.extend(chosen)
-        category_figures[category] = category_stats(everything)
+    drawings = first_test_drawings(cfg.data.root, categories, int(cfg.eval.per_category), cfg.data.test_fraction,
+                             cfg.data.limit_per_category)
+    category_figures = {category: category_stats(load_category(cfg.data.root, category, limit=cfg.data.limit_per_category))
+                        for category in categories}
     return drawings, category_figures
 
 
@@ -114,15 +104,12 @@ def evaluate_agent(
     categories = list(cfg.eval.categories or [*cfg.data.train_categories, *cfg.data.test_categories])
     drawings, category_figures = evaluation_sketches(cfg, categories)
     canvas_size, margin = int(cfg.data.canvas_size), int(cfg.data.margin)
-    references = build_references(drawings, categories, canvas_size, margin)
-    strokes = [drawing_to_canvas(drawing, canvas_size, margin) for drawing in drawings]
-    references = with_expert_actions(references, strokes, int(cfg.dqn.total_strokes), canvas_size)
+    references = build_references(drawings, categories, canvas_size, margin).to(device)
     theta = KnownCategoryTheta(classifier, categories, device)
-    env = instantiate(cfg.env, references=references, theta=theta, batch_size=len(drawings), device=device,
-                      carry_keys=(EXPERT_KEY,))
+    env = instantiate(cfg.env, references=references, theta=theta, batch_size=len(drawings), device=device)
 
     agent = run_episodes(env, load_agent(checkpoint, device))
-    expert = run_episodes(env, expert_policy())
+    expert = run_episodes(env, expert_policy(make_expert(cfg, references, drawings)))
     before = run_episodes(env, load_agent(pretrained, device)) if pretrained is not None else None
 
     sketches = _sketch_records(drawings, agent, expert, before)

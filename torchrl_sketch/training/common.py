@@ -1,13 +1,17 @@
-"""Pieces every training stage shares: the reference sketches it trains on and its metric logger."""
+"""Pieces every training stage shares: its sketches, its expert, its periodic evaluation and its logger."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 from omegaconf import DictConfig
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModuleBase
 from torchrl.record.loggers import Logger, get_logger
 
-from torchrl_sketch.data import build_references, paper_train_drawings
+from torchrl_sketch.data import build_references, drawing_to_canvas, first_test_drawings, paper_train_drawings
+from torchrl_sketch.envs import SketchEnv, run_episodes
+from torchrl_sketch.training.expert import SketchExpert, build_expert
 
 
 def training_references(cfg: DictConfig):
@@ -22,8 +26,36 @@ def training_references(cfg: DictConfig):
     return build_references(drawings, categories, cfg.data.canvas_size, cfg.data.margin), categories, drawings
 
 
+def evaluation_references(cfg: DictConfig, per_category: int) -> TensorDict:
+    """The first ``per_category`` test sketches of each of the 13 paper categories (a subset of Table 3's)."""
+    categories = [*cfg.data.train_categories, *cfg.data.test_categories]
+    drawings = first_test_drawings(cfg.data.root, categories, per_category, cfg.data.test_fraction,
+                                   cfg.data.limit_per_category)
+    return build_references(drawings, categories, cfg.data.canvas_size, cfg.data.margin)
+
+
+def make_expert(cfg: DictConfig, references: TensorDict, drawings) -> SketchExpert:
+    """The closed-loop expert of ``references`` (built from ``drawings``) for the episode of ``conf/env``."""
+    strokes = [drawing_to_canvas(drawing, cfg.data.canvas_size, cfg.data.margin) for drawing in drawings]
+    return build_expert(references, strokes, int(cfg.env.total_strokes), int(cfg.expert.min_gain), cfg.data.canvas_size)
+
+
+def greedy_similarity(cfg: DictConfig, policy: TensorDictModuleBase, references: TensorDict, total_strokes: int) -> dict[str, float]:
+    """Mean similarity (and 1 - MSE) of ``policy`` redrawing each reference once in ``total_strokes`` moves."""
+    env = SketchEnv(references, batch_size=len(references), device=cfg.device, pixel_strokes=total_strokes,
+                    total_strokes=total_strokes)
+    episodes = run_episodes(env, policy)
+    return {"eval/similarity": float(episodes.similarity.mean()), "eval/mse_similarity": float(episodes.mse_similarity.mean())}
+
+
 def make_logger(cfg: DictConfig, run_dir: Path, stage: str) -> Logger | None:
     """TorchRL's CSV (default) or TensorBoard logger writing under ``run_dir/logs/<stage>``."""
     if cfg.logger.backend is None:
         return None
     return get_logger(str(cfg.logger.backend.value), logger_name=str(run_dir / "logs"), experiment_name=stage)
+
+
+def log_metrics(logger: Logger | None, metrics: dict[str, float], step: int) -> None:
+    """Log a row of metrics when a logger is configured."""
+    if logger is not None:
+        logger.log_metrics(metrics, step=step)

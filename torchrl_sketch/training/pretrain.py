@@ -1,28 +1,34 @@
-"""Supervised pre-training of the Q-network on random-stroke references (Section 4.2, Table 2).
+"""Supervised pre-training of the Q-network (Section 4.2, Table 2), from one of three sources.
 
-The Q-network's 242 outputs are trained as logits of the ground-truth action with categorical
-cross-entropy, so Double-DQN starts from a network whose argmax already continues strokes.
+The Q-network's 242 outputs are trained as logits of a target action with categorical
+cross-entropy, so Double-DQN starts from a network whose argmax already draws. ``pretrain.source``
+says where the (observation, action) pairs come from:
+
+* ``random_strokes`` (the paper): canvases left by ``n ~ U(1..max_strokes)`` random agent moves,
+  each step paired with the move that continues it (:mod:`torchrl_sketch.training.random_strokes`);
+* ``expert``: the closed-loop expert (:mod:`torchrl_sketch.training.expert`) redrawing sketches of
+  the Double-DQN train set from a blank canvas;
+* ``dagger``: DAgger (:mod:`torchrl_sketch.training.dagger`): the learner's own rollouts, mixed with
+  the expert, every state labelled with the expert's action, aggregated over iterations.
 
 What an epoch is. Table 2 gives "60e3 epochs" with "1-100 strokes per epoch" and batch 128; we take
-one epoch to be one Adam step on a batch of ``batch_size`` samples, each sample an (observation,
-action) pair of a random reference with ``n ~ U(1..max_strokes)`` strokes. Samples come from a pool
-of ``references_per_refresh`` fresh references (about ``max_strokes / 2`` samples each), redrawn every
-``refresh_every`` epochs; the defaults (128 references, every 50 epochs) draw about as many samples
-as the 50 batches consume, so the data is effectively always fresh.
+one epoch to be one Adam step on a batch of ``batch_size`` samples. Epochs come in blocks of
+``refresh_every``: each block draws its batches from one *pool*, fresh samples for the first two
+sources (``references_per_refresh`` references; the defaults draw about as many samples as the
+block consumes), the aggregated set of the current iteration for DAgger (its ``iterations`` start
+at evenly spaced blocks).
 
-``pretrain.source=expert`` replaces the random references by demonstrations: the expert tracer
-(:mod:`torchrl_sketch.training.expert`) redrawing ``references_per_refresh`` sketches of the
-Double-DQN train set per pool. This is not the paper's pre-training; it is the same supervised loss
-on the real sketch distribution, and the ceiling the random strokes are compared against.
+Reproducibility and resumption. Pool ``r``, the batch indices drawn from it and DAgger's rollouts
+come from generators seeded by ``(seed, stream, r)`` alone, and DAgger's samples are kept on disk,
+so a run resumed from a checkpoint at any epoch sees exactly the batches the uninterrupted run
+would have seen and ends with the same weights.
 
-Reproducibility and resumption. Pool ``r`` and the batch indices drawn from it come from a generator
-seeded by ``(seed, r)`` alone, so a run resumed from a checkpoint at any epoch sees exactly the
-batches the uninterrupted run would have seen and ends with the same weights.
-
-Outputs in the run directory: ``checkpoints/pretrain_last.pt`` (every ``checkpoint_interval`` epochs,
-for resumption), ``checkpoints/pretrain.pt`` (the final network Double-DQN starts from), both written
-atomically and holding ``"qnet"`` (:class:`QNetwork` state), ``"actor"`` (the same weights as a
-:func:`make_qvalue_actor` state dict), ``"optimizer"``, ``"epoch"``, ``"config"`` and ``"metrics"``, and the metrics (``train/*``, ``eval/*``) through a TorchRL logger (CSV by default).
+Outputs in the run directory: ``checkpoints/pretrain_last.pt`` (every ``checkpoint_interval`` epochs
+and after every DAgger iteration, for resumption), ``checkpoints/pretrain.pt`` (the final network
+Double-DQN starts from), both written atomically and holding ``"actor"`` (the network as a
+:func:`make_qvalue_actor` state dict) with ``"network"`` (its options), ``"qnet"``, ``"optimizer"``,
+``"epoch"``, ``"config"`` and ``"metrics"``; the metrics (``train/*``, ``eval/*``, ``dagger/*``)
+through a TorchRL logger (CSV by default); ``learning_curve.png``.
 """
 
 from __future__ import annotations
@@ -38,23 +44,29 @@ from tensordict import TensorDict
 from torchrl.record.loggers import Logger
 from tqdm import tqdm
 
-from torchrl_sketch.data import build_references, paper_test_drawings
-from torchrl_sketch.envs import SketchEnv, run_episodes
-from torchrl_sketch.config import to_container
-from torchrl_sketch.models.qnet import OBSERVATION_KEYS, SketchQNetwork, make_qnetwork, make_qvalue_actor
+from torchrl_sketch.config import PretrainSource, to_container
+from torchrl_sketch.models.qnet import OBSERVATION_KEYS, SketchQNetwork, agent_state, make_qnetwork, make_qvalue_actor
 from torchrl_sketch.runs import load_checkpoint, save_checkpoint
-from torchrl_sketch.training.common import make_logger, training_references
-from torchrl_sketch.training.expert import expert_samples, with_expert_actions
+from torchrl_sketch.training.common import (
+    evaluation_references,
+    greedy_similarity,
+    log_metrics,
+    make_expert,
+    make_logger,
+    training_references,
+)
+from torchrl_sketch.training.dagger import AggregatedDataset, beta, dagger_rollout
+from torchrl_sketch.training.expert import expert_samples
 from torchrl_sketch.training.random_strokes import StrokeStyle, random_stroke_samples
 
 LAST_CHECKPOINT = "checkpoints/pretrain_last.pt"
 FINAL_CHECKPOINT = "checkpoints/pretrain.pt"
 
-_POOL_STREAM, _HELDOUT_STREAM = 0, 1
+_POOL_STREAM, _HELDOUT_STREAM, _ROLLOUT_STREAM = 0, 1, 2
 
 
 def _generator(seed: int, stream: int, index: int = 0) -> torch.Generator:
-    """An independent generator per ``(seed, stream, index)``: pools, held-out set, evaluation."""
+    """An independent generator per ``(seed, stream, index)``: pools, held-out set, rollouts."""
     state = np.random.SeedSequence([seed, stream, index]).generate_state(2, dtype=np.uint32)
     return torch.Generator().manual_seed(int(state[0]) << 32 | int(state[1]))
 
@@ -83,56 +95,82 @@ def action_accuracy(network: SketchQNetwork, samples: TensorDict, chunk: int = 5
     return {"loss": loss / len(samples), "accuracy": correct / len(samples)}
 
 
-def evaluation_references(cfg: DictConfig) -> tuple[TensorDict, list[str]]:
-    """The first ``pretrain.eval.sketches_per_category`` test sketches of each of the 13 paper categories."""
-    per_category = int(cfg.pretrain.eval.sketches_per_category)
-    categories = [*cfg.data.train_categories, *cfg.data.test_categories]
-    test_sets = paper_test_drawings(
-        cfg.data.root, limit_per_category=int(cfg.pretrain.eval.read_per_category), test_fraction=cfg.data.test_fraction
-    )
-    drawings = [drawing for category in categories for drawing in test_sets[category][:per_category]]
-    return build_references(drawings, categories, cfg.data.canvas_size, cfg.data.margin), categories
+class SamplePools:
+    """The pool each block of ``refresh_every`` epochs draws its batches from, for every source."""
 
+    def __init__(self, cfg: DictConfig, run_dir: Path, network: SketchQNetwork) -> None:
+        self.cfg, self.network = cfg, network
+        pretrain = cfg.pretrain
+        self.source = PretrainSource(pretrain.source)
+        self.blocks = -(-int(pretrain.epochs) // int(pretrain.refresh_every))
+        self.style = stroke_style(cfg)
+        self.bank = self.expert = self.dataset = None
+        self.iteration_starts: list[int] = []
+        if self.source is not PretrainSource.random_strokes:
+            self.bank, _, drawings = training_references(cfg)
+            self.bank = self.bank.to(cfg.device)
+            self.expert = make_expert(cfg, self.bank, drawings)
+        if self.source is PretrainSource.dagger:
+            self.dataset = AggregatedDataset(run_dir / "dagger", int(pretrain.dagger.dataset_cap))
+            self.iteration_starts = [round(i * self.blocks / int(pretrain.dagger.iterations))
+                                     for i in range(int(pretrain.dagger.iterations))]
 
-def _log(logger: Logger | None, metrics: dict[str, float], step: int) -> None:
-    if logger is not None:
-        logger.log_metrics(metrics, step=step)
+    def iteration_of(self, block: int) -> int:
+        """DAgger iteration whose epochs include block ``block``."""
+        return max(i for i, start in enumerate(self.iteration_starts) if start <= block)
 
+    def is_iteration_end(self, epoch: int) -> bool:
+        """Whether ``epoch`` epochs complete a DAgger iteration."""
+        if self.source is not PretrainSource.dagger:
+            return False
+        block = epoch // int(self.cfg.pretrain.refresh_every)
+        return epoch % int(self.cfg.pretrain.refresh_every) == 0 and block in (*self.iteration_starts[1:], self.blocks)
 
-def evaluate(cfg: DictConfig, network: SketchQNetwork, heldout: TensorDict, references: TensorDict) -> dict[str, float]:
-    """Held-out random-stroke action accuracy and the greedy agent's similarity on real test sketches (each once)."""
-    network.eval()
-    heldout_metrics = action_accuracy(network, heldout)
-    total = int(cfg.pretrain.total_strokes)
-    env = SketchEnv(references, batch_size=len(references), device=cfg.device, pixel_strokes=total, total_strokes=total)
-    episodes = run_episodes(env, make_qvalue_actor(network.qnet, device=cfg.device, bf16=network.bf16))
-    network.train()
-    return {
-        "eval/heldout_loss": heldout_metrics["loss"],
-        "eval/heldout_accuracy": heldout_metrics["accuracy"],
-        "eval/similarity": float(episodes.similarity.mean()),
-        "eval/mse_similarity": float(episodes.mse_similarity.mean()),
-    }
+    def pool(self, block: int, logger: Logger | None, epoch: int) -> tuple[TensorDict, torch.Tensor]:
+        """Block ``block``'s samples and the batch indices of the epochs it serves."""
+        pretrain, cfg = self.cfg.pretrain, self.cfg
+        generator = _generator(int(cfg.seed), _POOL_STREAM, block)
+        count = int(pretrain.references_per_refresh)
+        if self.source is PretrainSource.random_strokes:
+            samples = random_stroke_samples(count, generator, int(pretrain.max_strokes), self.style, device=cfg.device)
+        elif self.source is PretrainSource.expert:
+            chosen = torch.randint(len(self.bank), (count,), generator=generator)
+            samples = expert_samples(self.bank, self.expert, int(pretrain.total_strokes), chosen)
+        else:
+            samples = self._aggregated(block, logger, epoch)
+        batches = torch.randint(len(samples), (int(pretrain.refresh_every), int(pretrain.batch_size)), generator=generator)
+        return samples, batches
 
+    def _aggregated(self, block: int, logger: Logger | None, epoch: int) -> TensorDict:
+        """DAgger: the aggregated set of the iterations up to block ``block``'s, rolling out the new one."""
+        iteration = self.iteration_of(block)
+        if self.dataset.iterations < iteration + 1:
+            if self.dataset.path(iteration).is_file():  # resumed: the rollouts are on disk already
+                self.dataset.restore(iteration + 1)
+            else:
+                self.dataset.restore(iteration)
+                self._rollouts(iteration, logger, epoch)
+        return self.dataset.samples
 
-def demonstration_references(cfg: DictConfig) -> TensorDict:
-    """The Double-DQN train sketches with the expert's plans, for ``pretrain.source=expert``."""
-    references, _, drawings = training_references(cfg)
-    return with_expert_actions(references, drawings, int(cfg.pretrain.total_strokes), cfg.data.canvas_size).to(cfg.device)
+    def _rollouts(self, iteration: int, logger: Logger | None, epoch: int) -> None:
+        dagger, cfg = self.cfg.pretrain.dagger, self.cfg
+        generator = _generator(int(cfg.seed), _ROLLOUT_STREAM, iteration)
+        indices = torch.randperm(len(self.bank), generator=generator)[: int(dagger.rollouts_per_iteration)]
+        probability = beta(iteration, float(dagger.beta_start), float(dagger.beta_decay))
+        self.network.eval()
+        samples, figures = dagger_rollout(self.network, self.expert, self.bank, indices, int(cfg.env.total_strokes),
+                                          probability, generator)
+        self.network.train()
+        self.dataset.add(samples, iteration)
+        log_metrics(logger, {**figures, "dagger/beta": probability, "dagger/iteration": iteration,
+                             "dagger/dataset_size": len(self.dataset)}, epoch)
 
-
-def _pool(cfg: DictConfig, index: int, style: StrokeStyle, demonstrations: TensorDict | None) -> tuple[TensorDict, torch.Tensor]:
-    """Pool ``index`` of fresh samples and the batch indices of the epochs it serves."""
-    pretrain = cfg.pretrain
-    generator = _generator(int(cfg.seed), _POOL_STREAM, index)
-    count = int(pretrain.references_per_refresh)
-    if demonstrations is None:
-        samples = random_stroke_samples(count, generator, int(pretrain.max_strokes), style, device=cfg.device)
-    else:
-        chosen = torch.randint(len(demonstrations), (count,), generator=generator)
-        samples = expert_samples(demonstrations[chosen.to(demonstrations.device)], int(pretrain.total_strokes))
-    batches = torch.randint(len(samples), (int(pretrain.refresh_every), int(pretrain.batch_size)), generator=generator)
-    return samples, batches
+    def batch(self, samples: TensorDict, index: torch.Tensor) -> TensorDict:
+        """The samples at ``index``, with the packed references looked up where a pool keeps ``reference_id`` only."""
+        batch = samples[index.to(samples.device)]
+        if "reference" not in batch.keys():
+            batch["reference"] = self.bank["reference"][batch["reference_id"]]
+        return batch
 
 
 def run_pretraining(cfg: DictConfig, run_dir: Path) -> Path:
@@ -146,13 +184,11 @@ def run_pretraining(cfg: DictConfig, run_dir: Path) -> Path:
     final_path, last_path = run_dir / FINAL_CHECKPOINT, run_dir / LAST_CHECKPOINT
     if cfg.resume and final_path.is_file():
         return final_path
-    torch.set_num_threads(int(cfg.threads))
     torch.manual_seed(int(cfg.seed))
     device = torch.device(cfg.device)
-    style = stroke_style(cfg)
 
     network = SketchQNetwork(make_qnetwork(cfg.model, cfg.env), bf16=bool(pretrain.bf16)).to(device)
-    # The fused kernel updates all 10 parameter tensors in one pass: ~6x faster than the default on CPU.
+    # The fused kernel updates all parameter tensors in one pass: ~6x faster than the default on CPU.
     optimizer = torch.optim.Adam(network.parameters(), lr=float(pretrain.lr), fused=True)
     start_epoch, metrics = 0, {}
     if cfg.resume and last_path.is_file():
@@ -161,43 +197,36 @@ def run_pretraining(cfg: DictConfig, run_dir: Path) -> Path:
         optimizer.load_state_dict(payload["optimizer"])
         start_epoch, metrics = int(payload["epoch"]), dict(payload["metrics"])
 
-    heldout = random_stroke_samples(
-        int(pretrain.eval.heldout_references),
-        _generator(int(cfg.seed), _HELDOUT_STREAM),
-        int(pretrain.max_strokes),
-        style,
-        device=device,
-    )
-    references, _ = evaluation_references(cfg)
-    if pretrain.source not in ("random_strokes", "expert"):
-        raise ValueError(f"pretrain.source must be 'random_strokes' or 'expert', got {pretrain.source!r}")
-    demonstrations = demonstration_references(cfg) if pretrain.source == "expert" else None
+    heldout = random_stroke_samples(int(pretrain.eval.heldout_references), _generator(int(cfg.seed), _HELDOUT_STREAM),
+                                    int(pretrain.max_strokes), stroke_style(cfg), device=device)
+    references = evaluation_references(cfg, int(pretrain.eval.sketches_per_category)).to(device)
+    pools = SamplePools(cfg, run_dir, network)
     logger = make_logger(cfg, run_dir, "pretrain")
 
     def checkpoint(path: Path, epoch: int) -> None:
-        save_checkpoint(
-            path,
-            {
-                "qnet": network.qnet.state_dict(),
-                "actor": make_qvalue_actor(network.qnet, device=device).state_dict(),
-                "network": dict(network.qnet.options),
-                "optimizer": optimizer.state_dict(),
-                "epoch": epoch,
-                "config": to_container(cfg),
-                "metrics": metrics,
-            },
-        )
+        actor = make_qvalue_actor(network.qnet, device=device)
+        save_checkpoint(path, {**agent_state(actor), "qnet": network.qnet.state_dict(), "optimizer": optimizer.state_dict(),
+                               "epoch": epoch, "config": to_container(cfg), "metrics": metrics})
 
-    epochs = int(pretrain.epochs)
-    refresh_every = int(pretrain.refresh_every)
+    def evaluate(epoch: int) -> None:
+        network.eval()
+        row = {f"eval/heldout_{key}": value for key, value in action_accuracy(network, heldout).items()}
+        row.update(greedy_similarity(cfg, make_qvalue_actor(network.qnet, device=device, bf16=network.bf16), references,
+                                     int(pretrain.total_strokes)))
+        network.train()
+        metrics.update(row)
+        log_metrics(logger, row, epoch)
+        progress.write(f"epoch {epoch}: " + ", ".join(f"{key} {value:.4f}" for key, value in row.items()))
+
+    epochs, refresh_every = int(pretrain.epochs), int(pretrain.refresh_every)
     samples, batches, pool_index = None, None, -1
     running_loss, running_correct, running_count, tic = 0.0, 0, 0, time.perf_counter()
     progress = tqdm(range(start_epoch, epochs), initial=start_epoch, total=epochs, desc="pretrain", disable=not pretrain.progress)
     for epoch in progress:
         if epoch // refresh_every != pool_index:
             pool_index = epoch // refresh_every
-            samples, batches = _pool(cfg, pool_index, style, demonstrations)
-        batch = samples[batches[epoch % refresh_every].to(samples.device)]
+            samples, batches = pools.pool(pool_index, logger, epoch)
+        batch = pools.batch(samples, batches[epoch % refresh_every])
         loss, correct = supervised_loss(network, batch)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -215,15 +244,13 @@ def run_pretraining(cfg: DictConfig, run_dir: Path) -> Path:
                 "time/updates_per_s": running_count / len(batch) / elapsed,
             }
             metrics.update(row)
-            _log(logger, row, done)
+            log_metrics(logger, row, done)
             progress.set_postfix(loss=f"{row['train/loss']:.3f}", acc=f"{row['train/accuracy']:.3f}")
             running_loss, running_correct, running_count, tic = 0.0, 0, 0, time.perf_counter()
-        if done % int(pretrain.eval.interval) == 0 or done == epochs:
-            row = evaluate(cfg, network, heldout, references)
-            metrics.update(row)
-            _log(logger, row, done)
-            progress.write(f"epoch {done}: " + ", ".join(f"{key} {value:.4f}" for key, value in row.items()))
-        if done % int(pretrain.checkpoint_interval) == 0 and done < epochs:
+        iteration_end = pools.is_iteration_end(done)
+        if done % int(pretrain.eval.interval) == 0 or done == epochs or iteration_end:
+            evaluate(done)
+        if (done % int(pretrain.checkpoint_interval) == 0 or iteration_end) and done < epochs:
             checkpoint(last_path, done)
     metrics["epochs"] = epochs
     checkpoint(final_path, epochs)
