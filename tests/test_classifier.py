@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 
+from torchrl_sketch.config import compose_config
 from torchrl_sketch import canvas
 from torchrl_sketch.data import PAPER_CATEGORIES, build_references, load_category, rasterize, split_drawings
 from torchrl_sketch.envs import SketchEnv
@@ -31,8 +31,7 @@ SMALL_CATEGORIES = ["book", "hammer", "sun", "wine bottle"]
 
 def classifier_config(*overrides: str):
     """The real ``train_classifier`` config, shrunk by overrides."""
-    with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
-        return compose(config_name="train_classifier", overrides=list(overrides))
+    return compose_config("train_classifier", overrides)
 
 
 def packed(images: np.ndarray) -> torch.Tensor:

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 
+from torchrl_sketch.config import compose_config
 from torchrl_sketch import canvas
 from torchrl_sketch.data import (
     PAPER_CATEGORIES,
@@ -231,8 +231,7 @@ def test_default_root_does_not_depend_on_the_working_directory(quickdraw_root, t
 
 def test_config_composes_and_its_root_loads(quickdraw_root, monkeypatch):
     monkeypatch.delenv("QUICKDRAW_ROOT", raising=False)
-    with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
-        cfg = compose(overrides=["+data=quickdraw"])
+    cfg = compose_config("train")
     assert tuple(cfg.data.train_categories) == PAPER_TRAIN_CATEGORIES
     assert tuple(cfg.data.test_categories) == PAPER_TEST_CATEGORIES
     assert (cfg.data.train_size, cfg.data.test_fraction, cfg.data.canvas_size) == (3000, 0.05, canvas.CANVAS_SIZE)

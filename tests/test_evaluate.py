@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from matplotlib.image import imread
 from tensordict import TensorDict
 
+from torchrl_sketch.config import compose_config
 from torchrl_sketch import canvas
 from torchrl_sketch.data import build_references, drawing_to_canvas, load_category, split_drawings
 from torchrl_sketch.envs import SketchEnv
@@ -195,10 +195,9 @@ def test_load_agent_reads_agent_and_pretraining_checkpoints(inputs):
 
 
 def test_missing_input_file_names_it_and_how_to_make_it(inputs, tmp_path):
-    with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
-        missing_agent = compose("evaluate", overrides=[f"checkpoint={tmp_path / 'none.pt'}"])
-        missing_classifier = compose("evaluate", overrides=[f"checkpoint={inputs['checkpoint']}", "pretrained=null",
-                                                            "classifier.checkpoint=checkpoints/absent.pt"])
+    missing_agent = compose_config("evaluate", [f"checkpoint={tmp_path / 'none.pt'}"])
+    missing_classifier = compose_config("evaluate", [f"checkpoint={inputs['checkpoint']}", "pretrained=null",
+                                                     "classifier.checkpoint=checkpoints/absent.pt"])
     with pytest.raises(FileNotFoundError, match=r"none\.pt.*torchrl_sketch\.train"):
         evaluate(missing_agent, tmp_path)
     with pytest.raises(FileNotFoundError, match=r"absent\.pt.*torchrl_sketch\.train_classifier"):

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 
 from torchrl_sketch.canvas import NUM_ACTIONS, decode_action
 from torchrl_sketch.envs import SketchEnv
@@ -64,23 +63,19 @@ def test_bad_style_is_rejected():
 
 
 def _config(tmp_path: Path, *overrides: str):
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        return compose(
-            config_name="pretrain",
-            overrides=[
-                "pretrain.batch_size=16",
-                "pretrain.lr=1e-3",
-                "pretrain.references_per_refresh=16",
-                "pretrain.refresh_every=25",
-                "pretrain.log_interval=25",
-                "pretrain.eval.heldout_references=16",
-                "pretrain.eval.sketches_per_category=1",
-                "pretrain.progress=false",
-                "pretrain.total_strokes=20",
-                "threads=1",
-                *overrides,
-            ],
-        )
+    return compose_config("pretrain", [
+        "pretrain.batch_size=16",
+        "pretrain.lr=1e-3",
+        "pretrain.references_per_refresh=16",
+        "pretrain.refresh_every=25",
+        "pretrain.log_interval=25",
+        "pretrain.eval.heldout_references=16",
+        "pretrain.eval.sketches_per_category=1",
+        "pretrain.progress=false",
+        "pretrain.total_strokes=20",
+        "threads=1",
+        *overrides,
+    ])
 
 
 def test_short_pretraining_lowers_the_loss_and_beats_chance(tmp_path):

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
+from torchrl_sketch.config import compose_config
 from tensordict import TensorDict
 from torchrl.objectives import DQNLoss
 
@@ -26,8 +26,7 @@ EXPERIMENTS = sorted(p.stem for p in (REPO_ROOT / "conf" / "experiment").glob("*
 
 
 def compose_train(*overrides: str):
-    with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
-        return compose(config_name="train", overrides=list(overrides))
+    return compose_config("train", overrides)
 
 
 @pytest.mark.parametrize("experiment", EXPERIMENTS)
@@ -102,7 +101,7 @@ def test_smoke_experiment_trains_checkpoints_and_evaluates(tmp_path):
     assert [row["category"] for row in rows] == ["book", "whale", "dog", "train mean", "test mean"]
     assert all(0.0 <= float(row["mse_similarity"]) <= 100.0 for row in rows)
     assert list((tmp_path / "eval" / "waypoints").glob("*.json"))
-    losses = (tmp_path / "logs" / "dqn" / "scalars" / "train" / "loss.csv").read_text().split()
+    losses = (tmp_path / "logs" / "dqn" / "scalars" / "train" / "loss_td.csv").read_text().split()
     assert len(losses) == 256 // 32
 
 

@@ -180,6 +180,30 @@ class ExpertConfig:
 
 
 @dataclass
+class MarginConfig:
+    weight: float = MISSING
+    margin: float = MISSING
+
+
+@dataclass
+class DemonstrationsConfig:
+    share: float = MISSING
+    episodes: int = MISSING
+
+
+@dataclass
+class CalibrationConfig:
+    updates: int = MISSING
+    lr: float = MISSING
+
+
+@dataclass
+class DQNEvalConfig:
+    interval: int = MISSING
+    sketches_per_category: int = MISSING
+
+
+@dataclass
 class DQNConfig:
     pixel_strokes: int = MISSING
     total_strokes: int = MISSING
@@ -189,11 +213,16 @@ class DQNConfig:
     buffer_size: int = MISSING
     batch_size: int = MISSING
     target_update: int = MISSING
+    warmup_frames: int = MISSING
     loss_function: LossFunction = MISSING
-    prioritized: bool = MISSING
     updates_per_batch: int = MISSING
+    n_steps: int = MISSING
+    margin: MarginConfig = MISSING
+    demonstrations: DemonstrationsConfig = MISSING
+    calibration: CalibrationConfig = MISSING
     bf16: bool = MISSING
     checkpoint_interval: int = MISSING
+    eval: DQNEvalConfig = MISSING
 
 
 @dataclass
@@ -354,7 +383,8 @@ def _probability(value) -> bool:
 POSITIVE = (
     "threads", "data.train_size", "data.canvas_size", "env.total_strokes", "env.similarity_scale",
     "env.slow_threshold", "dqn.total_strokes", "dqn.max_total_strokes", "dqn.buffer_size", "dqn.batch_size",
-    "dqn.target_update", "dqn.updates_per_batch", "dqn.checkpoint_interval", "optim.lr",
+    "dqn.target_update", "dqn.updates_per_batch", "dqn.checkpoint_interval", "dqn.n_steps", "dqn.eval.interval",
+    "dqn.eval.sketches_per_category", "dqn.demonstrations.episodes", "dqn.calibration.lr", "optim.lr",
     "pretrain.epochs", "pretrain.batch_size", "pretrain.lr", "pretrain.max_strokes", "pretrain.total_strokes",
     "pretrain.references_per_refresh", "pretrain.refresh_every", "pretrain.log_interval",
     "pretrain.checkpoint_interval", "pretrain.eval.interval", "pretrain.eval.heldout_references",
@@ -365,12 +395,13 @@ POSITIVE = (
     "data.limit_per_category", "classifier.max_per_category",
 )
 NON_NEGATIVE = (
-    "data.margin", "env.step_penalty", "env.pixel_strokes", "dqn.pixel_strokes", "collector.init_random_frames",
+    "data.margin", "dqn.warmup_frames", "dqn.margin.weight", "dqn.margin.margin", "dqn.calibration.updates",
+    "env.step_penalty", "env.pixel_strokes", "dqn.pixel_strokes", "collector.init_random_frames",
     "collector.num_workers", "classifier.train.weight_decay", "classifier.augment.max_shift",
     "pretrain.style.long_move_bias",
 )
 PROBABILITIES = (
-    "data.test_fraction", "dqn.gamma", "dqn.epsilon", "classifier.test_fraction", "classifier.model.dropout",
+    "data.test_fraction", "dqn.gamma", "dqn.epsilon", "dqn.demonstrations.share", "classifier.test_fraction", "classifier.model.dropout",
     "classifier.augment.truncate_prob", "classifier.augment.stroke_prefix_prob", "classifier.augment.empty_prob",
     "classifier.eval.prefix_fraction", "pretrain.style.lift_probability", "pretrain.style.turn_probability",
     "pretrain.dagger.beta_start", "pretrain.dagger.beta_decay",

@@ -11,6 +11,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 import torchrl_sketch.config  # noqa: F401  (registers the config schemas)
+from torchrl_sketch.evaluation import write_learning_curve
 from torchrl_sketch.runs import start_run
 from torchrl_sketch.training.pretrain import run_pretraining
 
@@ -20,6 +21,7 @@ def main(cfg: DictConfig) -> None:
     run_dir = start_run(cfg, HydraConfig.get().runtime.output_dir)
     checkpoint = run_pretraining(cfg, run_dir)
     print(f"pre-trained Q-network: {checkpoint}")
+    print(f"learning curve: {write_learning_curve(run_dir / 'learning_curve.png', checkpoint, None)}")
 
 
 if __name__ == "__main__":

@@ -7,6 +7,8 @@ Stages, each skipped when ``stages.<name>`` names an existing checkpoint:
 3. Double-DQN with the pixel and classifier rewards (Eq. 4-6);
 4. evaluation of the trained agent on the test sketches (Table 3), when ``stages.evaluate``.
 
+``learning_curve.png`` plots the greedy evaluation similarity of pre-training and Double-DQN.
+
 Everything lands in the Hydra run directory, with ``run_info.json`` recording the resolved config,
 seed, package versions and git commit.
 """
@@ -33,6 +35,7 @@ def resolve_checkpoint(value) -> Path | None:
 
 @hydra.main(config_path="../conf", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> Path | None:
+    from torchrl_sketch.evaluation import evaluate_agent, write_learning_curve
     from torchrl_sketch.training.classifier import run_classifier_training
     from torchrl_sketch.training.dqn import run_dqn
     from torchrl_sketch.training.pretrain import run_pretraining
@@ -43,9 +46,8 @@ def main(cfg: DictConfig) -> Path | None:
     pretrained = resolve_checkpoint(cfg.stages.pretrain) or run_pretraining(cfg, run_dir)
     agent = run_dqn(cfg, run_dir, pretrained, classifier) if cfg.stages.dqn else pretrained
     print(f"agent checkpoint: {agent}")
-    if cfg.stages.get("evaluate", False):
-        from torchrl_sketch.evaluation import evaluate_agent
-
+    print(f"learning curve: {write_learning_curve(run_dir / 'learning_curve.png', pretrained, agent if cfg.stages.dqn else None)}")
+    if cfg.stages.evaluate:
         evaluate_agent(cfg, agent, run_dir / "eval", classifier=classifier, pretrained=pretrained)
     return agent
 

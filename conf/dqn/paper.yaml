@@ -10,9 +10,23 @@ gamma: 0.9
 epsilon: 0.1                # epsilon-greedy exploration, constant
 buffer_size: 10000          # 10e3 transitions
 batch_size: 128
-target_update: 10000        # hard target update every 10e3 gradient updates
+target_update: 10000        # hard target update every 10e3 strokes (environment steps), the paper's unit
+warmup_frames: 0            # transitions collected before the first update (the paper gives none)
 loss_function: l2           # mean squared TD error
-prioritized: false          # prioritized experience replay (alpha 0.6, beta 0.4) instead of uniform
 updates_per_batch: 128      # gradient updates per collector batch: one update per collected transition
 bf16: false                 # run the Q-network under bfloat16 autocast (see python -m torchrl_sketch.bench learner)
 checkpoint_interval: 2000   # gradient updates between atomic checkpoints
+eval:                       # greedy redraws of evaluation sketches during training (the learning curve)
+  interval: 10000           # strokes between evaluations (and at the start and the end)
+  sketches_per_category: 8  # first test sketches per paper category (a subset of Table 3's)
+# DQfD (Hester et al. 2018; torchrl_sketch/training/dqfd.py), beyond the paper: all off here.
+n_steps: 1                  # n-step returns (TorchRL's MultiStepTransform in the replay buffer)
+margin:
+  weight: 0.0               # weight of the large-margin loss on the expert's action in every sampled state
+  margin: 0.8               # l(a_E, a) for a != a_E
+demonstrations:
+  share: 0.0                # share of every batch drawn from the expert's own transitions
+  episodes: 256             # expert episodes kept in the demonstration buffer
+calibration:
+  updates: 0                # Adam steps fitting Q(s, a_E) to the expert's Monte-Carlo returns before TD
+  lr: 1.0e-4

@@ -29,6 +29,9 @@ dqn:
   target_update: 20
   updates_per_batch: 4
   checkpoint_interval: 16
+  eval:
+    interval: 128
+    sketches_per_category: 1
 eval:
   categories: [book, whale, dog]
   per_category: 2

@@ -5,6 +5,6 @@ Greedy episodes on a fixed list of references come from :func:`torchrl_sketch.en
 together behind :func:`evaluate_agent` (``python -m torchrl_sketch.evaluate``).
 """
 
-from torchrl_sketch.evaluation.report import evaluate_agent
+from torchrl_sketch.evaluation.report import evaluate_agent, write_learning_curve
 
-__all__ = ["evaluate_agent"]
+__all__ = ["evaluate_agent", "write_learning_curve"]

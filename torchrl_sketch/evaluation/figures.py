@@ -76,3 +76,28 @@ def _frame(axes: Axes, canvas_size: int, title: str) -> None:
     axes.set_xticks([])
     axes.set_yticks([])
     axes.set_title(title, fontsize=9)
+
+
+def learning_curve_figure(path: Path, pretraining: Sequence[dict], double_dqn: Sequence[dict]) -> Path:
+    """Greedy evaluation similarity during pre-training (against epochs) and Double-DQN (against strokes).
+
+    Each history is a list of evaluation rows as the training stages keep them in their checkpoints
+    (``{"epoch" | "strokes": ..., "eval/similarity": ...}``); an empty one leaves its panel empty.
+    """
+    figure = Figure(figsize=(10, 3.6), layout="constrained")
+    for axes, history, x_key, title in zip(
+        figure.subplots(1, 2, sharey=True), (pretraining, double_dqn), ("epoch", "strokes"),
+        ("pre-training", "Double-DQN"),
+    ):
+        if history:
+            x = [row[x_key] for row in history]
+            axes.plot(x, [100 * row["eval/similarity"] for row in history], marker="o", label="similarity")
+            axes.plot(x, [100 * row["eval/mse_similarity"] for row in history], marker=".", alpha=0.6, label="1 - MSE")
+            axes.legend(loc="lower right")
+        axes.set_title(title)
+        axes.set_xlabel("epochs (Adam steps)" if x_key == "epoch" else "strokes (environment steps)")
+        axes.grid(alpha=0.3)
+    figure.axes[0].set_ylabel("greedy evaluation, % (test sketches)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=110)
+    return path

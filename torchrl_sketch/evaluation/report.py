@@ -140,6 +140,14 @@ def evaluate_agent(
     return metrics
 
 
+def write_learning_curve(path: Path, pretrained: Path | None, agent: Path | None) -> Path:
+    """``learning_curve.png`` from the evaluation histories the training checkpoints keep."""
+    def history(checkpoint: Path | None) -> list[dict]:
+        return [] if checkpoint is None else list(load_checkpoint(checkpoint, "cpu").get("history", []))
+
+    return figures.learning_curve_figure(Path(path), history(pretrained), history(agent))
+
+
 def _sketch_records(
     drawings: Sequence[Drawing], agent: Episodes, expert: Episodes, before: Episodes | None
 ) -> list[dict]:

@@ -2,9 +2,22 @@
 
 The loop reads top to bottom like TorchRL's ``sota-implementations/dqn``: build the batched
 environment and the pre-trained Q-network, wrap it with epsilon-greedy exploration, collect with a
-TorchRL ``Collector``, store transitions in a ``TensorDictReplayBuffer``, and for every collected
-batch run ``updates_per_batch`` steps of ``DQNLoss(double_dqn=True)`` with a ``HardUpdate`` target
-network. Checkpoints are atomic and carry everything needed to resume with the same step count.
+TorchRL ``Collector``, store transitions in a replay buffer, and for every collected batch run
+``updates_per_batch`` steps of the loss with a ``HardUpdate`` target network.
+
+Schedule. Table 2's counts are strokes (environment steps): ``max_total_strokes`` of training and
+a target-network sync every ``target_update`` strokes, whatever ``updates_per_batch`` is. Updates
+start once the replay buffer holds ``warmup_frames`` transitions.
+
+Beyond the paper, each a switch of ``conf/dqn`` that ``+experiment=paper`` leaves off
+(:mod:`torchrl_sketch.training.dqfd`): n-step returns (``n_steps``), DQfD's large-margin loss on
+the expert's action in every sampled state (``margin.weight``; the agent's transitions are labelled
+by the closed-loop expert as they are collected), expert demonstrations kept in their own buffer
+and sampled at a fixed share of every batch (``demonstrations``), and a calibration of the Q-head to
+the expert's Monte-Carlo returns before the first TD step (``calibration.updates``).
+
+Checkpoints are atomic and carry everything needed to resume with the same step count; every
+``eval.interval`` strokes the greedy agent redraws the evaluation sketches (``eval/similarity``).
 """
 
 from __future__ import annotations
@@ -15,23 +28,37 @@ from pathlib import Path
 import torch
 import tqdm
 from hydra.utils import instantiate
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
+from tensordict import TensorDict
 from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, PrioritizedSampler, TensorDictReplayBuffer
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.envs.transforms import MultiStepTransform
 from torchrl.modules import EGreedyModule
-from torchrl.objectives import DQNLoss, HardUpdate
+from torchrl.objectives import HardUpdate
 
-from torchrl_sketch.envs import SketchEnv
 from torchrl_sketch.config import to_container
+from torchrl_sketch.envs import SketchEnv
 from torchrl_sketch.models import agent_state, load_agent, load_classifier_reward, make_qnetwork, make_qvalue_actor
+from torchrl_sketch.models.qnet import OBSERVATION_KEYS
 from torchrl_sketch.runs import load_checkpoint, save_checkpoint
-from torchrl_sketch.training.common import make_logger, training_references
+from torchrl_sketch.training.common import (
+    evaluation_references,
+    greedy_similarity,
+    log_metrics,
+    make_expert,
+    make_logger,
+    training_references,
+)
+from torchrl_sketch.training.dqfd import DQfDLoss, large_margin_loss, monte_carlo_returns
+from torchrl_sketch.training.expert import EXPERT_IN_KEYS, SketchExpert, expert_policy
+
+CHECKPOINT = "checkpoints/dqn_last.pt"
 
 
-def make_env(cfg: DictConfig, references, theta, device: torch.device, seed: int) -> SketchEnv:
+def make_env(cfg: DictConfig, references, theta, device: torch.device, seed: int, batch_size: int) -> SketchEnv:
     """The batched training environment of ``conf/env``: Double-DQN's pixel and Theta reward phases."""
-    return instantiate(cfg.env, references=references, theta=theta, batch_size=cfg.collector.num_envs, device=device, seed=seed)
+    return instantiate(cfg.env, references=references, theta=theta, batch_size=batch_size, device=device, seed=seed)
 
 
 class _EnvFactory:
@@ -40,60 +67,138 @@ class _EnvFactory:
     Worker processes run their environment with one torch thread (the collector's default).
     """
 
-    def __init__(self, cfg: DictConfig, references, categories: list[str], classifier_path: Path, seed: int):
+    def __init__(self, cfg: DictConfig, references, categories: list[str], classifier_path: Path, seed: int,
+                 batch_size: int):
         self.cfg, self.references, self.categories = cfg, references, categories
-        self.classifier_path, self.seed = classifier_path, seed
+        self.classifier_path, self.seed, self.batch_size = classifier_path, seed, batch_size
 
     def __call__(self) -> SketchEnv:
         device = torch.device(self.cfg.device)
         theta = load_classifier_reward(self.classifier_path, env_categories=self.categories, device=device)
-        return make_env(self.cfg, self.references, theta, device, self.seed)
+        return make_env(self.cfg, self.references, theta, device, self.seed, self.batch_size)
+
+
+def make_replay_buffer(cfg: DictConfig, capacity: int, device: torch.device) -> ReplayBuffer:
+    """Uniform replay over ``[capacity / envs, envs]`` transitions, n-step returns when ``dqn.n_steps > 1``."""
+    transform = MultiStepTransform(int(cfg.dqn.n_steps), float(cfg.dqn.gamma)) if cfg.dqn.n_steps > 1 else None
+    return ReplayBuffer(storage=LazyTensorStorage(capacity, ndim=2, device=device), transform=transform,
+                        batch_size=int(cfg.dqn.batch_size))
+
+
+def uses_expert(cfg: DictConfig) -> bool:
+    """Whether any DQfD switch needs the closed-loop expert."""
+    dqn = cfg.dqn
+    return dqn.margin.weight > 0 or dqn.demonstrations.share > 0 or dqn.calibration.updates > 0
+
+
+@torch.no_grad()
+def demonstrations(cfg: DictConfig, expert: SketchExpert, env: SketchEnv, generator: torch.Generator) -> TensorDict:
+    """Expert episodes ``[E, T]`` in the training environment (Theta rewards included), with ``"expert_action"``."""
+    count = int(cfg.dqn.demonstrations.episodes)
+    indices = torch.randint(len(env.references), (count,), generator=generator)
+    demo_env = SketchEnv(env.references, batch_size=count, device=env.device, pixel_strokes=env.pixel_strokes,
+                         total_strokes=env.total_strokes, theta=env.theta, similarity_scale=env.similarity_scale,
+                         step_penalty=env.step_penalty, slow_threshold=env.slow_threshold)
+    start = demo_env.reset(TensorDict(reference_index=indices.to(env.device), batch_size=[count], device=env.device))
+    episodes = demo_env.rollout(env.total_strokes, expert_policy(expert), auto_reset=False, tensordict=start)
+    episodes["expert_action"] = episodes["action"]
+    return episodes
+
+
+def calibrate(cfg: DictConfig, loss_module: DQfDLoss, episodes: TensorDict, logger, generator: torch.Generator) -> None:
+    """Fit ``Q(s, a_E)`` to the expert's Monte-Carlo returns (with the margin term) before any TD step."""
+    settings = cfg.dqn.calibration
+    returns = monte_carlo_returns(episodes["next", "reward"].squeeze(-1), float(cfg.dqn.gamma)).reshape(-1)
+    samples = episodes.reshape(-1).select(*OBSERVATION_KEYS, "expert_action")
+    actor = loss_module.value_network
+    optimizer = torch.optim.Adam(loss_module.value_network_params.parameters(), lr=float(settings.lr), fused=True)
+    for update in range(int(settings.updates)):
+        index = torch.randint(len(samples), (int(cfg.dqn.batch_size),), generator=generator)
+        batch = samples[index.to(samples.device)]
+        with loss_module.value_network_params.to_module(actor, preserve_module_state=False):
+            q_values = actor(batch.clone(False))["action_value"]
+        expert_q = q_values.gather(-1, batch["expert_action"].unsqueeze(-1)).squeeze(-1)
+        regression = (expert_q - returns[index.to(returns.device)]).square().mean()
+        margin = large_margin_loss(q_values, batch["expert_action"], float(cfg.dqn.margin.margin))
+        loss = regression + float(cfg.dqn.margin.weight) * margin
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        if update % 50 == 0 or update == int(settings.updates) - 1:
+            log_metrics(logger, {"calibration/regression": float(regression), "calibration/margin": float(margin)}, update)
 
 
 def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_path: Path) -> Path:
     """Train with Double-DQN from ``pretrained`` and return the final checkpoint's path."""
-    device = torch.device(cfg.device)
-    checkpoint_path = run_dir / "checkpoints" / "dqn_last.pt"
-    references, categories, _ = training_references(cfg)
+    dqn, device = cfg.dqn, torch.device(cfg.device)
+    checkpoint_path = run_dir / CHECKPOINT
+    references, categories, drawings = training_references(cfg)
+    references = references.to(device)
 
     # ---- model: the pre-trained Q-network, then epsilon-greedy exploration around it
-    actor = (load_agent(pretrained, device, bf16=cfg.dqn.bf16).train() if pretrained is not None
-             else make_qvalue_actor(make_qnetwork(cfg.model, cfg.env), device=device, bf16=cfg.dqn.bf16))
-    make_env_fn = _EnvFactory(cfg, references, categories, classifier_path, cfg.seed)
+    actor = (load_agent(pretrained, device, bf16=dqn.bf16).train() if pretrained is not None
+             else make_qvalue_actor(make_qnetwork(cfg.model, cfg.env), device=device, bf16=dqn.bf16))
+    make_env_fn = _EnvFactory(cfg, references, categories, classifier_path, cfg.seed, int(cfg.collector.num_envs))
     env = make_env_fn()
-    exploration = EGreedyModule(env.action_spec, eps_init=cfg.dqn.epsilon, eps_end=cfg.dqn.epsilon, annealing_num_steps=1)
+    exploration = EGreedyModule(env.action_spec, eps_init=dqn.epsilon, eps_end=dqn.epsilon, annealing_num_steps=1)
     policy = TensorDictSequential(actor, exploration)
+    expert = make_expert(cfg, references, drawings) if uses_expert(cfg) else None
 
-    # ---- loss, target network and optimiser
-    loss_module = DQNLoss(actor, loss_function=cfg.dqn.loss_function, delay_value=True, double_dqn=True,
-                          action_space=env.action_spec)
-    loss_module.make_value_estimator(gamma=cfg.dqn.gamma)
-    target_updater = HardUpdate(loss_module, value_network_update_interval=cfg.dqn.target_update)
+    # ---- loss, target network (synced every target_update strokes) and optimiser
+    loss_module = DQfDLoss(actor, gamma=dqn.gamma, n_steps=dqn.n_steps, margin=dqn.margin.margin,
+                           margin_weight=dqn.margin.weight, loss_function=dqn.loss_function.value,
+                           action_space=env.action_spec)
+    target_updater = HardUpdate(loss_module, value_network_update_interval=0)  # every step() syncs
     # The fused kernel updates every parameter tensor in one pass (several times faster on CPU).
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.optim.lr, fused=True)
 
-    # ---- replay buffer (compact observations: a transition is a few kB)
-    sampler = PrioritizedSampler(cfg.dqn.buffer_size, alpha=0.6, beta=0.4) if cfg.dqn.prioritized else None
-    buffer = TensorDictReplayBuffer(
-        storage=LazyTensorStorage(cfg.dqn.buffer_size, device=device),
-        sampler=sampler,
-        batch_size=cfg.dqn.batch_size,
-        priority_key="td_error",
-    )
+    # ---- replay: the agent's transitions; the expert's in their own buffer, sampled at a fixed share
+    buffer = make_replay_buffer(cfg, int(dqn.buffer_size), device)
+    demo_share = round(float(dqn.demonstrations.share) * int(dqn.batch_size))
+    generator = torch.Generator().manual_seed(int(cfg.seed))
+    logger = make_logger(cfg, run_dir, "dqn")
+    demo_buffer = None
+    if expert is not None and (demo_share > 0 or dqn.calibration.updates > 0):
+        episodes = demonstrations(cfg, expert, env, generator)
+        if demo_share > 0:
+            demo_buffer = make_replay_buffer(cfg, episodes.numel(), device)
+            demo_buffer.extend(episodes)
 
-    # ---- resume
-    frames, updates = 0, 0
+    # ---- resume, or calibrate the Q-head before the first TD step
+    frames, updates, syncs, history = 0, 0, 0, []
     if cfg.resume and checkpoint_path.is_file():
         state = load_checkpoint(checkpoint_path, device)
         loss_module.load_state_dict(state["loss"])
         optimizer.load_state_dict(state["optimizer"])
         buffer.load_state_dict(state["buffer"])
-        target_updater.counter = state["target_counter"]
-        frames, updates = state["frames"], state["updates"]
+        frames, updates, syncs, history = state["frames"], state["updates"], state["syncs"], state["history"]
         torch.set_rng_state(state["rng"])
+        generator.set_state(state["generator"])
         print(f"resumed {checkpoint_path} at {frames} frames, {updates} updates")
+    else:
+        if dqn.calibration.updates > 0:
+            calibrate(cfg, loss_module, episodes, logger, generator)
+        target_updater.step()
+    eval_references = evaluation_references(cfg, int(dqn.eval.sketches_per_category)).to(device)
 
-    remaining = cfg.dqn.max_total_strokes - frames
+    def evaluate() -> None:
+        actor.eval()
+        row = greedy_similarity(cfg, actor, eval_references, int(env.total_strokes))
+        actor.train()
+        history.append({"strokes": frames, "updates": updates, **row})
+        log_metrics(logger, row, frames)
+
+    def checkpoint() -> None:
+        save_checkpoint(checkpoint_path, {
+            **agent_state(actor), "loss": loss_module.state_dict(), "optimizer": optimizer.state_dict(),
+            "buffer": buffer.state_dict(), "frames": frames, "updates": updates, "syncs": syncs, "history": history,
+            "rng": torch.get_rng_state(), "generator": generator.get_state(), "categories": categories,
+            "config": to_container(cfg),
+        })
+
+    if not history:
+        evaluate()
+    remaining = dqn.max_total_strokes - frames
     if remaining <= 0:
         return checkpoint_path
     workers = cfg.collector.num_workers
@@ -104,65 +209,63 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
         total_frames=remaining - remaining % cfg.collector.frames_per_batch,
         init_random_frames=max(cfg.collector.init_random_frames - frames, 0),
         num_collectors=workers or None,
-        backend_options={"num_threads": cfg.threads} if workers else None,
+        backend_options={"num_threads": 1} if workers else None,
         device=device,
     )
     collector.set_seed(cfg.seed + frames)
 
-    logger = make_logger(cfg, run_dir, "dqn")
-    progress = tqdm.tqdm(total=cfg.dqn.max_total_strokes, initial=frames, desc="double-dqn", unit="stroke")
-    last_checkpoint, start, start_frames = updates, time.perf_counter(), frames
+    progress = tqdm.tqdm(total=dqn.max_total_strokes, initial=frames, desc="double-dqn", unit="stroke")
+    last_checkpoint, last_eval, start, start_frames = updates, frames, time.perf_counter(), frames
+    agent_share = int(dqn.batch_size) - demo_share
+    loss_keys = [*OBSERVATION_KEYS, "action", *(("next", key) for key in (*OBSERVATION_KEYS, "reward", "terminated"))]
+    if dqn.margin.weight > 0:
+        loss_keys.append("expert_action")
     for batch_index, data in enumerate(collector):
-        data = data.reshape(-1)
-        frames += data.numel()
+        if expert is not None and dqn.margin.weight > 0:
+            data["expert_action"] = expert(*(data[key] for key in EXPERT_IN_KEYS)).reshape(data.shape)
         buffer.extend(data)
+        frames += data.numel()
         progress.update(data.numel())
 
         losses = []
-        for _ in range(cfg.dqn.updates_per_batch):
-            sample = buffer.sample().to(device)
-            loss = loss_module(sample)["loss"]
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
+        if frames >= dqn.warmup_frames:
+            for _ in range(dqn.updates_per_batch):
+                sample = buffer.sample(agent_share).select(*loss_keys)
+                if demo_buffer is not None:
+                    sample = torch.cat([sample, demo_buffer.sample(demo_share).select(*loss_keys)])
+                loss = loss_module(sample.to(device))
+                optimizer.zero_grad(set_to_none=True)
+                loss["loss"].backward()
+                optimizer.step()
+                losses.append(loss.exclude("loss"))
+                updates += 1
+        while syncs < frames // dqn.target_update:  # the paper counts the target period in strokes
             target_updater.step()
-            if cfg.dqn.prioritized:
-                buffer.update_tensordict_priority(sample)
-            losses.append(loss.detach())
-            updates += 1
+            syncs += 1
         collector.update_policy_weights_()
 
-        if batch_index % cfg.logger.log_interval == 0 and logger is not None:
+        if batch_index % cfg.logger.log_interval == 0:
             episode_end = data["next", "done"].squeeze(-1)
             metrics = {
-                "train/loss": torch.stack(losses).mean().item(),
                 "train/reward": data["next", "reward"].mean().item(),
-                "train/q_value": data["chosen_action_value"].mean().item() if "chosen_action_value" in data.keys() else 0.0,
+                "train/q_value": data["chosen_action_value"].mean().item(),
                 "time/strokes_per_s": (frames - start_frames) / (time.perf_counter() - start),
                 "time/updates": updates,
+                "time/target_syncs": syncs,
             }
+            for key in losses[0].keys() if losses else ():
+                metrics[f"train/{key}"] = torch.stack([loss[key] for loss in losses]).mean().item()
             if episode_end.any():
                 metrics["train/final_similarity"] = data["next", "similarity"][episode_end].mean().item()
-            logger.log_metrics(metrics, step=frames)
-        if updates - last_checkpoint >= cfg.dqn.checkpoint_interval:
-            _save(checkpoint_path, actor, loss_module, optimizer, buffer, target_updater, frames, updates, categories, cfg)
+            log_metrics(logger, metrics, frames)
+        if frames - last_eval >= dqn.eval.interval:
+            evaluate()
+            last_eval = frames
+        if updates - last_checkpoint >= dqn.checkpoint_interval:
+            checkpoint()
             last_checkpoint = updates
     collector.shutdown()
     progress.close()
-    _save(checkpoint_path, actor, loss_module, optimizer, buffer, target_updater, frames, updates, categories, cfg)
+    evaluate()
+    checkpoint()
     return checkpoint_path
-
-
-def _save(path, actor, loss_module, optimizer, buffer, target_updater, frames, updates, categories, cfg) -> None:
-    save_checkpoint(path, {
-        **agent_state(actor),
-        "loss": loss_module.state_dict(),
-        "optimizer": optimizer.state_dict(),
-        "buffer": buffer.state_dict(),
-        "target_counter": target_updater.counter,
-        "frames": frames,
-        "updates": updates,
-        "rng": torch.get_rng_state(),
-        "categories": categories,
-        "config": to_container(cfg),
-    })

@@ -27,8 +27,9 @@ Outputs in the run directory: ``checkpoints/pretrain_last.pt`` (every ``checkpoi
 and after every DAgger iteration, for resumption), ``checkpoints/pretrain.pt`` (the final network
 Double-DQN starts from), both written atomically and holding ``"actor"`` (the network as a
 :func:`make_qvalue_actor` state dict) with ``"network"`` (its options), ``"qnet"``, ``"optimizer"``,
-``"epoch"``, ``"config"`` and ``"metrics"``; the metrics (``train/*``, ``eval/*``, ``dagger/*``)
-through a TorchRL logger (CSV by default); ``learning_curve.png``.
+``"epoch"``, ``"config"``, ``"metrics"`` (the latest figures) and ``"history"`` (every evaluation, the
+learning curve); the metrics (``train/*``, ``eval/*``, ``dagger/*``) through a TorchRL logger (CSV by
+default).
 """
 
 from __future__ import annotations
@@ -190,12 +191,12 @@ def run_pretraining(cfg: DictConfig, run_dir: Path) -> Path:
     network = SketchQNetwork(make_qnetwork(cfg.model, cfg.env), bf16=bool(pretrain.bf16)).to(device)
     # The fused kernel updates all parameter tensors in one pass: ~6x faster than the default on CPU.
     optimizer = torch.optim.Adam(network.parameters(), lr=float(pretrain.lr), fused=True)
-    start_epoch, metrics = 0, {}
+    start_epoch, metrics, history = 0, {}, []
     if cfg.resume and last_path.is_file():
         payload = load_checkpoint(last_path, device)
         network.qnet.load_state_dict(payload["qnet"])
         optimizer.load_state_dict(payload["optimizer"])
-        start_epoch, metrics = int(payload["epoch"]), dict(payload["metrics"])
+        start_epoch, metrics, history = int(payload["epoch"]), dict(payload["metrics"]), list(payload["history"])
 
     heldout = random_stroke_samples(int(pretrain.eval.heldout_references), _generator(int(cfg.seed), _HELDOUT_STREAM),
                                     int(pretrain.max_strokes), stroke_style(cfg), device=device)
@@ -206,7 +207,7 @@ def run_pretraining(cfg: DictConfig, run_dir: Path) -> Path:
     def checkpoint(path: Path, epoch: int) -> None:
         actor = make_qvalue_actor(network.qnet, device=device)
         save_checkpoint(path, {**agent_state(actor), "qnet": network.qnet.state_dict(), "optimizer": optimizer.state_dict(),
-                               "epoch": epoch, "config": to_container(cfg), "metrics": metrics})
+                               "epoch": epoch, "config": to_container(cfg), "metrics": metrics, "history": history})
 
     def evaluate(epoch: int) -> None:
         network.eval()
@@ -215,6 +216,7 @@ def run_pretraining(cfg: DictConfig, run_dir: Path) -> Path:
                                      int(pretrain.total_strokes)))
         network.train()
         metrics.update(row)
+        history.append({"epoch": epoch, **row})
         log_metrics(logger, row, epoch)
         progress.write(f"epoch {epoch}: " + ", ".join(f"{key} {value:.4f}" for key, value in row.items()))
 

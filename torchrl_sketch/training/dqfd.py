@@ -1,0 +1,82 @@
+"""Deep Q-learning from Demonstrations (Hester et al., 2018) pieces on top of TorchRL's ``DQNLoss``.
+
+Double DQN alone re-scales a network pre-trained with cross-entropy (its outputs are logits, not
+returns) and, while doing so, perturbs the greedy ranking the pre-training learnt. DQfD keeps a
+supervised signal during TD learning:
+
+* :class:`DQfDLoss`: Double-DQN TD error on n-step returns plus the large-margin loss
+  ``J_E = max_a [Q(s, a) + l(a_E, a)] - Q(s, a_E)`` (``l = margin`` for ``a != a_E``, 0 for the
+  expert's action ``a_E``), on every sample that carries ``"expert_action"``: demonstrations, and
+  the agent's own transitions labelled by the closed-loop expert (DAgger's labels);
+* :func:`monte_carlo_returns`: the discounted returns of whole expert episodes, the targets that
+  calibrate the Q-head to the environment's reward scale before the first TD step.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.envs.utils import step_mdp
+from torchrl.objectives import DQNLoss
+from torchrl.objectives.utils import distance_loss
+
+
+class DQfDLoss(DQNLoss):
+    """``DQNLoss(double_dqn=True)`` on n-step transitions with DQfD's large-margin term.
+
+    Samples come from a replay buffer with :class:`torchrl.envs.transforms.MultiStepTransform`:
+    ``("next", "reward")`` is the discounted sum of ``n_steps`` rewards and ``"next"`` the state
+    ``n_steps`` later, so the target is ``r + gamma**n_steps * (1 - terminated) * Q_target(s', argmax_a Q(s', a))``.
+    With ``n_steps=1`` and ``margin_weight=0`` this is exactly ``DQNLoss(double_dqn=True)``.
+    Returns ``"loss"`` (what to minimise), ``"loss_td"`` and ``"loss_margin"``.
+    """
+
+    def __init__(self, value_network, *, gamma: float, n_steps: int, margin: float, margin_weight: float,
+                 loss_function: str, action_space) -> None:
+        super().__init__(value_network, loss_function=loss_function, delay_value=True, double_dqn=True,
+                         action_space=action_space)
+        self.bootstrap_discount = float(gamma) ** int(n_steps)
+        self.margin, self.margin_weight = float(margin), float(margin_weight)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        current = tensordict.clone(False)
+        with self.value_network_params.to_module(self.value_network, preserve_module_state=False):
+            self.value_network(current)
+        q_values = current.get("action_value")
+        chosen = q_values.gather(-1, tensordict.get("action").unsqueeze(-1)).squeeze(-1)
+        with torch.no_grad():
+            following = step_mdp(current, keep_other=False)
+            with self.value_network_params.data.to_module(self.value_network, preserve_module_state=False):
+                next_action = self.value_network(following.clone(False)).get("action")
+            with self.target_value_network_params.to_module(self.value_network, preserve_module_state=False):
+                next_q = self.value_network(following).get("action_value")
+            next_value = next_q.gather(-1, next_action.unsqueeze(-1)).squeeze(-1)
+            reward = tensordict.get(("next", "reward")).squeeze(-1)
+            alive = 1.0 - tensordict.get(("next", "terminated")).squeeze(-1).float()
+            target = reward + self.bootstrap_discount * alive * next_value
+        loss_td = distance_loss(chosen, target, self.loss_function).mean()
+        out = {"loss_td": loss_td.detach()}
+        loss = loss_td
+        if self.margin_weight > 0:
+            margin = large_margin_loss(q_values, tensordict.get("expert_action"), self.margin)
+            out["loss_margin"] = margin.detach()
+            loss = loss + self.margin_weight * margin
+        out["loss"] = loss
+        return TensorDict(out)
+
+
+def large_margin_loss(q_values: torch.Tensor, expert_action: torch.Tensor, margin: float) -> torch.Tensor:
+    """DQfD's ``J_E`` averaged over a batch: zero once ``Q(s, a_E)`` leads every other action by ``margin``."""
+    expert = expert_action.reshape(-1, 1)
+    margins = torch.full_like(q_values, margin).scatter(-1, expert, 0.0)
+    return ((q_values + margins).amax(-1) - q_values.gather(-1, expert).squeeze(-1)).mean()
+
+
+def monte_carlo_returns(rewards: torch.Tensor, gamma: float) -> torch.Tensor:
+    """Discounted returns ``G_t = r_t + gamma G_{t+1}`` of whole episodes ``[E, T]`` (``G_T = 0``)."""
+    returns = torch.zeros_like(rewards)
+    running = torch.zeros_like(rewards[:, 0])
+    for t in range(rewards.shape[1] - 1, -1, -1):
+        running = rewards[:, t] + gamma * running
+        returns[:, t] = running
+    return returns
