@@ -101,7 +101,7 @@ def test_smoke_experiment_trains_checkpoints_and_evaluates(tmp_path):
     assert [row["category"] for row in rows] == ["book", "whale", "dog", "train mean", "test mean"]
     assert all(0.0 <= float(row["mse_similarity"]) <= 100.0 for row in rows)
     assert list((tmp_path / "eval" / "waypoints").glob("*.json"))
-    losses = (tmp_path / "logs" / "dqn" / "scalars" / "train" / "loss_td.csv").read_text().split()
+    losses = (tmp_path / "logs" / "dqn" / "scalars" / "train" / "loss.csv").read_text().split()
     assert len(losses) == 256 // 32
 
 

@@ -35,7 +35,7 @@ from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.envs.transforms import MultiStepTransform
 from torchrl.modules import EGreedyModule
-from torchrl.objectives import HardUpdate
+from torchrl.objectives import DQNLoss, HardUpdate
 
 from torchrl_sketch.config import to_container
 from torchrl_sketch.envs import SketchEnv
@@ -85,6 +85,18 @@ def make_replay_buffer(cfg: DictConfig, capacity: int, device: torch.device) -> 
                         batch_size=int(cfg.dqn.batch_size))
 
 
+def make_loss(cfg: DictConfig, actor, action_spec) -> DQNLoss:
+    """TorchRL's ``DQNLoss(double_dqn=True)`` (the paper), or :class:`DQfDLoss` once a DQfD switch is on."""
+    dqn = cfg.dqn
+    if dqn.n_steps == 1 and dqn.margin.weight == 0:
+        loss = DQNLoss(actor, loss_function=dqn.loss_function.value, delay_value=True, double_dqn=True,
+                       action_space=action_spec)
+        loss.make_value_estimator(gamma=dqn.gamma)
+        return loss
+    return DQfDLoss(actor, gamma=dqn.gamma, n_steps=dqn.n_steps, margin=dqn.margin.margin,
+                    margin_weight=dqn.margin.weight, loss_function=dqn.loss_function.value, action_space=action_spec)
+
+
 def uses_expert(cfg: DictConfig) -> bool:
     """Whether any DQfD switch needs the closed-loop expert."""
     dqn = cfg.dqn
@@ -105,7 +117,7 @@ def demonstrations(cfg: DictConfig, expert: SketchExpert, env: SketchEnv, genera
     return episodes
 
 
-def calibrate(cfg: DictConfig, loss_module: DQfDLoss, episodes: TensorDict, logger, generator: torch.Generator) -> None:
+def calibrate(cfg: DictConfig, loss_module: DQNLoss, episodes: TensorDict, logger, generator: torch.Generator) -> None:
     """Fit ``Q(s, a_E)`` to the expert's Monte-Carlo returns (with the margin term) before any TD step."""
     settings = cfg.dqn.calibration
     returns = monte_carlo_returns(episodes["next", "reward"].squeeze(-1), float(cfg.dqn.gamma)).reshape(-1)
@@ -145,9 +157,7 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
     expert = make_expert(cfg, references, drawings) if uses_expert(cfg) else None
 
     # ---- loss, target network (synced every target_update strokes) and optimiser
-    loss_module = DQfDLoss(actor, gamma=dqn.gamma, n_steps=dqn.n_steps, margin=dqn.margin.margin,
-                           margin_weight=dqn.margin.weight, loss_function=dqn.loss_function.value,
-                           action_space=env.action_spec)
+    loss_module = make_loss(cfg, actor, env.action_spec)
     target_updater = HardUpdate(loss_module, value_network_update_interval=0)  # every step() syncs
     # The fused kernel updates every parameter tensor in one pass (several times faster on CPU).
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.optim.lr, fused=True)
@@ -237,7 +247,7 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
                 optimizer.zero_grad(set_to_none=True)
                 loss["loss"].backward()
                 optimizer.step()
-                losses.append(loss.exclude("loss"))
+                losses.append(loss.detach())
                 updates += 1
         while syncs < frames // dqn.target_update:  # the paper counts the target period in strokes
             target_updater.step()

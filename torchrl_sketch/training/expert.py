@@ -235,9 +235,9 @@ class SketchExpert(nn.Module):
         self.plan_better.zero_()
         closed = _rollout(references, self.total_strokes, expert_policy(self))
         plan = _rollout(references, self.total_strokes, _plan_policy(self.plan_actions))
-        states = plan["canvas"], plan["reference"]
         self.plan_pen.copy_(plan["pen"])
-        self.plan_error.copy_(squared_error_count(*states))
+        for step in range(self.total_strokes):  # step by step: the packed canvases of all steps are large
+            self.plan_error[:, step] = squared_error_count(plan["canvas"][:, step], plan["reference"][:, step])
         closed_similarity = closed["next", "similarity"][:, -1, 0]
         plan_similarity = plan["next", "similarity"][:, -1, 0]
         self.plan_better.copy_(plan_similarity > closed_similarity)
@@ -263,7 +263,7 @@ def _first_move(delta: torch.Tensor) -> torch.Tensor:
 def squared_error_count(canvas_packed: torch.Tensor, reference_packed: torch.Tensor) -> torch.Tensor:
     """``sum((C - R)^2)`` of binary packed canvases ``[..., P]`` (pixels that differ), int64 ``[...]``."""
     table = _BYTE_POPCOUNT.to(canvas_packed.device)
-    return table[(canvas_packed ^ reference_packed).long()].sum(-1)
+    return table[(canvas_packed ^ reference_packed).int()].sum(-1)
 
 
 def _plan_policy(plans: torch.Tensor) -> TensorDictModule:

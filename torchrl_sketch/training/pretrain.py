@@ -170,7 +170,7 @@ class SamplePools:
         """The samples at ``index``, with the packed references looked up where a pool keeps ``reference_id`` only."""
         batch = samples[index.to(samples.device)]
         if "reference" not in batch.keys():
-            batch["reference"] = self.bank["reference"][batch["reference_id"]]
+            batch["reference"] = self.bank["reference"][batch["reference_id"].squeeze(-1)]
         return batch
 
 

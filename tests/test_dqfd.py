@@ -1,0 +1,140 @@
+"""DAgger, the DQfD loss, n-step targets, time features and the stroke-counted target schedule."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from torchrl_sketch import canvas
+from torchrl_sketch.config import compose_config
+from torchrl_sketch.data import PAPER_CATEGORIES, build_references, drawing_to_canvas, load_category
+from torchrl_sketch.envs import SketchEnv
+from torchrl_sketch.models import QNetwork, SketchQNetwork, make_qvalue_actor
+from torchrl_sketch.models.qnet import OBSERVATION_KEYS
+from torchrl_sketch.runs import load_checkpoint
+from torchrl_sketch.training.dagger import AggregatedDataset, dagger_rollout
+from torchrl_sketch.training.dqfd import DQfDLoss, large_margin_loss, monte_carlo_returns
+from torchrl_sketch.training.dqn import run_dqn
+from torchrl_sketch.training.expert import EXPERT_IN_KEYS, build_expert
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def sketches():
+    drawings = [d for c in ("triangle", "hammer", "sun") for d in load_category(None, c, limit=3)]
+    references = build_references(drawings, PAPER_CATEGORIES)
+    return references, build_expert(references, [drawing_to_canvas(d) for d in drawings], 30, min_gain=2)
+
+
+def test_dagger_labels_the_learners_own_states_with_the_expert_action(sketches, tmp_path):
+    references, expert = sketches
+    torch.manual_seed(0)
+    learner = SketchQNetwork(QNetwork(time_features=True, total_strokes=30, pixel_strokes=30))
+    indices = torch.tensor([0, 4, 8])
+    samples, figures = dagger_rollout(learner, expert, references, indices, 30, 0.0, torch.Generator().manual_seed(0))
+    assert figures["dagger/learner_share"] == 1.0
+    episodes = samples.reshape(3, 30)
+    assert torch.equal(episodes["reference_id"][:, 0, 0], indices)
+
+    # The states are the learner's: replaying its greedy choices from blank reproduces every canvas.
+    env = SketchEnv(references, 3, pixel_strokes=30, total_strokes=30)
+    td = env.reset(TensorDict(reference_index=indices, batch_size=[3]))
+    with torch.no_grad():
+        for step in range(30):
+            assert torch.equal(td["canvas"], episodes["canvas"][:, step])
+            td = env.step(td.set("action", learner(*(td[key] for key in OBSERVATION_KEYS)).argmax(-1)))["next"]
+    # ... and every label is the expert's action in that state.
+    observed = episodes.reshape(-1)
+    observed["reference"] = references["reference"][observed["reference_id"].squeeze(-1)]
+    assert torch.equal(observed["action"], expert(*(observed[key] for key in EXPERT_IN_KEYS)))
+
+    dataset = AggregatedDataset(tmp_path, cap=120)
+    dataset.add(samples, 0)
+    more, _ = dagger_rollout(learner, expert, references, torch.tensor([1, 2]), 30, 0.5, torch.Generator().manual_seed(1))
+    dataset.add(more, 1)
+    assert len(dataset) == 120 and dataset.iterations == 2, "the aggregated set grows and keeps the newest"
+    assert torch.equal(dataset.samples["canvas"][-60:], more["canvas"])
+    restored = AggregatedDataset(tmp_path, cap=120)
+    restored.restore(2)
+    assert torch.equal(restored.samples["action"], dataset.samples["action"])
+
+
+def test_time_features_make_the_step_count_an_input(sketches):
+    references, _ = sketches
+    env = SketchEnv(references, 2, pixel_strokes=30, total_strokes=30)
+    td = env.reset()
+    later = td.clone()
+    later["step_count"] = torch.full_like(td["step_count"], 25)
+    for time_features, differs in ((True, True), (False, False)):
+        torch.manual_seed(0)
+        actor = make_qvalue_actor(QNetwork(time_features=time_features, total_strokes=30, pixel_strokes=20))
+        values = actor(td.clone())["action_value"], actor(later.clone())["action_value"]
+        assert (not torch.equal(*values)) == differs
+
+
+def test_margin_loss_and_n_step_target_match_a_hand_computation(sketches):
+    references, _ = sketches
+    torch.manual_seed(0)
+    env = SketchEnv(references, 4, pixel_strokes=30, total_strokes=30, seed=0)
+    actor = make_qvalue_actor()
+    gamma, n_steps, margin, weight = 0.9, 3, 0.8, 0.5
+    loss_module = DQfDLoss(actor, gamma=gamma, n_steps=n_steps, margin=margin, margin_weight=weight,
+                           loss_function="l2", action_space=env.action_spec)
+    with torch.no_grad():
+        loss_module.target_value_network_params.apply(lambda p: p.add_(0.05 * torch.randn_like(p)))
+
+    td = env.reset()
+    td["action"] = torch.tensor([3, 130, 200, 60])
+    td = env.step(td)
+    td["next", "reward"] = torch.tensor([[1.0], [-0.5], [0.25], [2.0]])  # an n-step discounted sum
+    td["next", "terminated"] = td["next", "done"] = torch.tensor([[False], [True], [False], [False]])
+    td["expert_action"] = torch.tensor([3, 7, 150, 241])
+
+    with torch.no_grad():
+        q = actor(td.clone())["action_value"]
+        q_online_next = actor(td["next"].clone())["action_value"]
+        with loss_module.target_value_network_params.to_module(actor):
+            q_target_next = actor(td["next"].clone())["action_value"]
+    chosen = q.gather(-1, td["action"][:, None]).squeeze(-1)
+    bootstrap = q_target_next.gather(-1, q_online_next.argmax(-1, keepdim=True)).squeeze(-1)
+    target = td["next", "reward"].squeeze(-1) + gamma**n_steps * (~td["next", "terminated"].squeeze(-1)) * bootstrap
+    td_loss = (chosen - target).square().mean()
+    margins = torch.tensor([
+        max(float(q[i, a]) + (0.0 if a == int(td["expert_action"][i]) else margin) for a in range(canvas.NUM_ACTIONS))
+        - float(q[i, td["expert_action"][i]])
+        for i in range(4)
+    ])
+    out = loss_module(td)
+    assert out["loss_td"].item() == pytest.approx(td_loss.item(), rel=1e-4)
+    assert out["loss_margin"].item() == pytest.approx(margins.mean().item(), rel=1e-4)
+    assert out["loss"].item() == pytest.approx(td_loss.item() + weight * margins.mean().item(), rel=1e-4)
+    leading = torch.zeros(1, 5)
+    leading[0, 2] = margin
+    assert large_margin_loss(leading, torch.tensor([2]), margin).item() == 0.0, "a lead of the margin costs nothing"
+
+
+def test_monte_carlo_returns_discount_to_the_episode_end():
+    returns = monte_carlo_returns(torch.tensor([[1.0, 0.0, 2.0]]), 0.5)
+    assert torch.allclose(returns, torch.tensor([[1.5, 1.0, 2.0]]))
+
+
+@pytest.mark.parametrize("target_update", [64, 96])
+def test_target_network_syncs_every_target_update_strokes(tmp_path, target_update):
+    cfg = compose_config("train", ["+experiment=smoke", f"dqn.target_update={target_update}", "logger.backend=null"])
+    path = run_dqn(cfg, tmp_path, None, compose_path(cfg.stages.classifier))
+    state = load_checkpoint(path)
+    assert state["frames"] == 256 and state["updates"] == 256 // 32 * 4
+    assert state["syncs"] == 256 // target_update
+    online = {key: value for key, value in state["loss"].items() if key.startswith("value_network_params")}
+    target = {key.replace("target_", "", 1): value for key, value in state["loss"].items()
+              if key.startswith("target_value_network_params")}
+    in_sync = all(torch.equal(online[key], target[key]) for key in online)
+    assert in_sync == (256 % target_update == 0), "a sync lands on the last batch only when 256 is a multiple"
+
+
+def compose_path(value):
+    from torchrl_sketch.train import resolve_checkpoint
+
+    return resolve_checkpoint(value)
