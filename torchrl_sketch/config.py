@@ -89,6 +89,7 @@ class ModelConfig:
     remaining_ink: bool = MISSING
     coordinates: bool = MISSING
     time_features: bool = MISSING
+    compile: bool = MISSING
 
 
 @dataclass

@@ -1,22 +1,24 @@
-"""Learner throughput: ``python -m torchrl_sketch.bench learner [--json FILE] [--batch-size 128]``.
+"""Learner throughput: ``python -m torchrl_sketch.bench learner [--json FILE] [--threads 1] [--repeats 5]``.
 
-Gradient updates per second of the paper's Q-network for the two learning steps of the project,
-each measured twice in the same process on the same network and the same batch:
+Gradient updates per second at batch 128, for every learning step of the project, each measured as
+a *pipeline* (what training runs) beside a *bare* hand-written PyTorch loop doing the same
+arithmetic on plain tensors (streams expanded by hand, targets written out):
 
-* ``pipeline``: what training runs. Supervised: :class:`~torchrl_sketch.models.SketchQNetwork` on
-  the compact observation + cross-entropy. Double-DQN: TorchRL's ``DQNLoss(double_dqn=True)`` on a
-  replay-sample TensorDict (compact observation keys + ``"next"``) with a TD(0) estimator.
-* ``bare``: a hand-written PyTorch loop doing the same arithmetic on plain tensors (streams expanded
-  with the same functions, double-DQN target written out, the next state's streams built once).
+* ``supervised``: the paper's network on compact observations + cross-entropy (pre-training);
+* ``double_dqn``: the paper's network + TorchRL's ``DQNLoss(double_dqn=True)`` (``+experiment=paper``);
+* ``recipe``: the ``+experiment=shipped`` update: its network (reference patch, remaining ink, time
+  features), :class:`~torchrl_sketch.training.dqfd.DQfDLoss` on n-step returns with the margin term,
+  the batch drawn from the agent's and the demonstrations' buffers.
 
-``pipeline_per_s / bare_per_s`` is the price of the TorchRL/TensorDict plumbing.
-Each in fp32 and under ``torch.autocast("cpu", dtype=torch.bfloat16)`` (or CUDA autocast on a GPU).
+``pipeline / bare`` is the price of the TorchRL/TensorDict plumbing. The machine is shared and its
+speed drifts, so every update closure runs once per round, round after round (``--repeats``), and
+each figure is the median over rounds with its spread; ratios are taken round by round.
 """
 
 from __future__ import annotations
 
 import argparse
-import copy
+import statistics
 import time
 
 import torch
@@ -24,31 +26,30 @@ import torch.nn.functional as F
 from tensordict import TensorDict
 from torchrl.objectives import DQNLoss
 
-from torchrl_sketch import canvas
-from torchrl_sketch.envs.observation import distance_map, local_patch
-from torchrl_sketch.models.qnet import OBSERVATION_KEYS, QNetwork, SketchQNetwork, make_qvalue_actor
 from torchrl_sketch.config import compose_config
+from torchrl_sketch.envs.observation import expand_observation, time_features
+from torchrl_sketch.models.qnet import OBSERVATION_KEYS, QNetwork, SketchQNetwork, make_qnetwork, make_qvalue_actor
+from torchrl_sketch.training.dqfd import DQfDLoss, large_margin_loss
 from torchrl_sketch.training.pretrain import stroke_style
 from torchrl_sketch.training.random_strokes import random_stroke_samples
-
-GAMMA = 0.9
 
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m torchrl_sketch.bench learner", description=__doc__)
     p.add_argument("--batch-size", type=int, default=128)
-    p.add_argument("--seconds", type=float, default=3.0, help="measuring time per figure (after warm-up)")
-    p.add_argument("--warmup", type=int, default=3, help="updates before measuring")
-    p.add_argument("--threads", type=int, default=2, help="torch.set_num_threads")
+    p.add_argument("--seconds", type=float, default=2.0, help="measuring time per closure and round")
+    p.add_argument("--repeats", type=int, default=5, help="rounds over all closures (medians are over rounds)")
+    p.add_argument("--warmup", type=int, default=3, help="untimed updates before the first round")
+    p.add_argument("--threads", type=int, default=1, help="torch.set_num_threads")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--dtypes", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"])
-    p.add_argument("--steps", nargs="+", default=["supervised", "double_dqn"], choices=["supervised", "double_dqn"])
+    p.add_argument("--steps", nargs="+", default=["supervised", "double_dqn", "recipe"],
+                   choices=["supervised", "double_dqn", "recipe"])
     p.add_argument("--seed", type=int, default=0)
     return p
 
 
 def _replay_sample(batch_size: int, generator: torch.Generator, device: torch.device) -> TensorDict:
-    """A replay-buffer-shaped batch: observation keys, action, and ``next`` (observation, reward, done)."""
+    """A replay-buffer-shaped batch of real random-stroke states: observation, action, expert action, next."""
     cfg = compose_config("pretrain")
     samples = random_stroke_samples(max(4, batch_size // 25), generator, int(cfg.pretrain.max_strokes), stroke_style(cfg),
                                     device=device)
@@ -57,60 +58,45 @@ def _replay_sample(batch_size: int, generator: torch.Generator, device: torch.de
     shape = (batch_size, 1)
     next_td = following.select(*OBSERVATION_KEYS)
     next_td["reward"] = torch.randn(shape, generator=generator).to(device)
-    next_td["done"] = torch.rand(shape, generator=generator).to(device) < 0.05
-    next_td["terminated"] = next_td["done"].clone()
+    next_td["terminated"] = torch.rand(shape, generator=generator).to(device) < 0.05
+    next_td["done"] = next_td["terminated"].clone()
     sample = current.select(*OBSERVATION_KEYS, "action")
+    sample["expert_action"] = torch.randint(242, (batch_size,), generator=generator).to(device)
     sample["next"] = next_td
     return sample
 
 
-def _streams(obs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-    """The global and local streams from plain tensors (the arithmetic of ``expand_observation``)."""
-    generated = canvas.unpack_canvas(obs["canvas"]).float()
-    reference = canvas.unpack_canvas(obs["reference"]).float()
-    colour = obs["pen_down"].float().unsqueeze(-1).expand_as(generated)
-    global_stream = torch.stack([generated, reference, distance_map(obs["pen"]), colour], dim=1)
-    return global_stream, local_patch(generated, obs["pen"]).unsqueeze(1)
+def _bare_inputs(qnet: QNetwork, td: TensorDict, bf16: bool) -> tuple[torch.Tensor, ...]:
+    """The network's inputs from plain tensors (the arithmetic of ``QNetwork.expand``)."""
+    options = qnet.options
+    plain = {key: td[key] for key in OBSERVATION_KEYS}
+    global_stream, local = expand_observation(plain, options["canvas_size"], options["patch_size"],
+                                              options["local_reference"], options["remaining_ink"], options["coordinates"],
+                                              torch.bfloat16 if bf16 else torch.float32)
+    time = time_features(plain["step_count"], options["total_strokes"], options["pixel_strokes"]) if options["time_features"] else None
+    return global_stream, local, time
 
 
-def _measure(update, seconds: float, warmup: int, device: torch.device) -> float:
-    for _ in range(warmup):
-        update()
-    _synchronize(device)
-    count, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        update()
-        count += 1
-    _synchronize(device)
-    return count / (time.perf_counter() - start)
+def _optimiser(parameters, lr: float) -> torch.optim.Adam:
+    return torch.optim.Adam(parameters, lr=lr, fused=True)
 
 
-def _synchronize(device: torch.device) -> None:
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
-
-
-def _supervised_updates(sample: TensorDict, device: torch.device, bf16: bool):
-    """(pipeline, bare) update closures of the supervised cross-entropy step."""
+def _supervised(sample: TensorDict, qnet_factory, bf16: bool):
     torch.manual_seed(0)
-    network = SketchQNetwork(QNetwork(), bf16=bf16).to(device)
-    bare_net = copy.deepcopy(network.qnet)
-    opt = torch.optim.Adam(network.parameters(), lr=1e-5, fused=True)
-    bare_opt = torch.optim.Adam(bare_net.parameters(), lr=1e-5, fused=True)
-    tensors = {key: sample[key] for key in (*OBSERVATION_KEYS, "action")}
+    network, bare_net = SketchQNetwork(qnet_factory(), bf16=bf16), qnet_factory()
+    bare_net.load_state_dict(network.qnet.state_dict())
+    opt, bare_opt = _optimiser(network.parameters(), 1e-5), _optimiser(bare_net.parameters(), 1e-5)
 
     def pipeline() -> None:
-        logits = network(*(sample[key] for key in OBSERVATION_KEYS))
-        loss = F.cross_entropy(logits, sample["action"])
+        loss = F.cross_entropy(network(*(sample[key] for key in OBSERVATION_KEYS)), sample["action"])
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
 
     def bare() -> None:
-        global_stream, local = _streams(tensors)
-        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
-            logits = bare_net(global_stream, local)
-        loss = F.cross_entropy(logits.float(), tensors["action"])
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            logits = bare_net(*_bare_inputs(bare_net, sample, bf16))
+        loss = F.cross_entropy(logits.float(), sample["action"])
         bare_opt.zero_grad(set_to_none=True)
         loss.backward()
         bare_opt.step()
@@ -118,21 +104,25 @@ def _supervised_updates(sample: TensorDict, device: torch.device, bf16: bool):
     return pipeline, bare
 
 
-def _double_dqn_updates(sample: TensorDict, device: torch.device, bf16: bool):
-    """(pipeline, bare) update closures of the Double-DQN step (online argmax, target value, L2)."""
+def _double_dqn(sample: TensorDict, qnet_factory, bf16: bool, gamma: float, n_steps: int = 1, margin: float = 0.0,
+                margin_weight: float = 0.0, compile: bool = False):
+    """(pipeline, bare): TorchRL's DQNLoss, or DQfDLoss when n-step returns or the margin term are on."""
     torch.manual_seed(0)
-    actor = make_qvalue_actor(QNetwork(), device=device, bf16=bf16)
-    loss_module = DQNLoss(actor, double_dqn=True, delay_value=True, loss_function="l2", action_space="categorical")
-    loss_module.make_value_estimator(gamma=GAMMA)
-    opt = torch.optim.Adam(loss_module.parameters(), lr=1e-6, fused=True)
-
-    bare_net = copy.deepcopy(actor.module[0].module.qnet)
-    target_net = copy.deepcopy(bare_net).requires_grad_(False)
-    bare_opt = torch.optim.Adam(bare_net.parameters(), lr=1e-6, fused=True)
-    obs = {key: sample[key] for key in OBSERVATION_KEYS}
-    next_obs = {key: sample["next", key] for key in OBSERVATION_KEYS}
+    actor = make_qvalue_actor(qnet_factory(), bf16=bf16, compile=compile)
+    if n_steps == 1 and margin_weight == 0:
+        loss_module = DQNLoss(actor, double_dqn=True, delay_value=True, loss_function="l2", action_space="categorical")
+        loss_module.make_value_estimator(gamma=gamma)
+    else:
+        loss_module = DQfDLoss(actor, gamma=gamma, n_steps=n_steps, margin=margin, margin_weight=margin_weight,
+                               loss_function="l2", action_space="categorical")
+    opt = _optimiser(loss_module.parameters(), 1e-6)
+    bare_net, target_net = qnet_factory(), qnet_factory().requires_grad_(False)
+    bare_net.load_state_dict(actor.module[0].module.qnet.state_dict())
+    target_net.load_state_dict(bare_net.state_dict())
+    bare_opt = _optimiser(bare_net.parameters(), 1e-6)
     action, reward = sample["action"], sample["next", "reward"].squeeze(-1)
-    not_done = (~sample["next", "terminated"]).squeeze(-1).float()
+    alive = (~sample["next", "terminated"]).squeeze(-1).float()
+    discount = gamma**n_steps
 
     def pipeline() -> None:
         loss = loss_module(sample)["loss"]
@@ -141,14 +131,15 @@ def _double_dqn_updates(sample: TensorDict, device: torch.device, bf16: bool):
         opt.step()
 
     def bare() -> None:
-        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
-            q_taken = bare_net(*_streams(obs)).float().gather(1, action[:, None]).squeeze(1)
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            q_values = bare_net(*_bare_inputs(bare_net, sample, bf16)).float()
             with torch.no_grad():
-                next_streams = _streams(next_obs)
-                next_action = bare_net(*next_streams).float().argmax(1, keepdim=True)
-                next_value = target_net(*next_streams).float().gather(1, next_action).squeeze(1)
-        target = reward + GAMMA * not_done * next_value
-        loss = F.mse_loss(q_taken, target)
+                next_inputs = _bare_inputs(bare_net, sample["next"], bf16)
+                next_action = bare_net(*next_inputs).float().argmax(1, keepdim=True)
+                next_value = target_net(*next_inputs).float().gather(1, next_action).squeeze(1)
+        loss = F.mse_loss(q_values.gather(1, action[:, None]).squeeze(1), reward + discount * alive * next_value)
+        if margin_weight:
+            loss = loss + margin_weight * large_margin_loss(q_values, sample["expert_action"], margin)
         bare_opt.zero_grad(set_to_none=True)
         loss.backward()
         bare_opt.step()
@@ -156,21 +147,80 @@ def _double_dqn_updates(sample: TensorDict, device: torch.device, bf16: bool):
     return pipeline, bare
 
 
+def _closures(step: str, sample: TensorDict) -> dict[str, object]:
+    """Named update closures of one step: ``{"<row> pipeline": fn, "<row> bare": fn, ...}``."""
+    paper = compose_config("train", ["+experiment=paper"])
+    gamma = float(paper.dqn.gamma)
+    closures = {}
+    if step == "supervised":
+        for dtype in ("fp32", "bf16"):
+            closures.update(_named(f"supervised {dtype}", _supervised(sample, QNetwork, dtype == "bf16")))
+    elif step == "double_dqn":
+        for dtype in ("fp32", "bf16"):
+            closures.update(_named(f"double_dqn {dtype}", _double_dqn(sample, QNetwork, dtype == "bf16", gamma)))
+    else:
+        shipped = compose_config("train", ["+experiment=shipped"])
+        dqn = shipped.dqn
+        factory = lambda: make_qnetwork(shipped.model, shipped.env)  # noqa: E731
+        closures.update(_named(f"recipe {'bf16' if dqn.bf16 else 'fp32'}", _double_dqn(
+            sample, factory, bool(dqn.bf16), float(dqn.gamma), int(dqn.n_steps), float(dqn.margin.margin),
+            float(dqn.margin.weight), bool(shipped.model.compile))))
+    return closures
+
+
+def _named(row: str, pair) -> dict[str, object]:
+    return {f"{row} pipeline": pair[0], f"{row} bare": pair[1]}
+
+
+def _rate(update, seconds: float) -> float:
+    count, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        update()
+        count += 1
+    return count / (time.perf_counter() - start)
+
+
+def _spread(values: list[float]) -> dict[str, float]:
+    return {"median": statistics.median(values), "min": min(values), "max": max(values)}
+
+
 def run(args: argparse.Namespace) -> dict:
     torch.set_num_threads(args.threads)
     device = torch.device(args.device)
     sample = _replay_sample(args.batch_size, torch.Generator().manual_seed(args.seed), device)
-    builders = {"supervised": _supervised_updates, "double_dqn": _double_dqn_updates}
-    rows = []
-    print(f"learner updates/s, batch {args.batch_size}, {args.threads} threads, {device}")
+    closures = {}
     for step in args.steps:
-        for dtype in args.dtypes:
-            pipeline, bare = builders[step](sample, device, dtype == "bf16")
-            pipeline_per_s = _measure(pipeline, args.seconds, args.warmup, device)
-            bare_per_s = _measure(bare, args.seconds, args.warmup, device)
-            rows.append({"step": step, "dtype": dtype, "pipeline_per_s": pipeline_per_s, "bare_per_s": bare_per_s})
-            print(
-                f"  {step:<10} {dtype}: pipeline {pipeline_per_s:7.2f}/s  bare {bare_per_s:7.2f}/s  "
-                f"ratio {pipeline_per_s / bare_per_s:.2f}"
-            )
-    return {"learner": rows}
+        closures.update(_closures(step, sample))
+    for update in closures.values():
+        for _ in range(args.warmup):
+            update()
+    rounds = {name: [] for name in closures}
+    for _ in range(args.repeats):
+        for name, update in closures.items():
+            rounds[name].append(_rate(update, args.seconds))
+
+    print(f"learner updates/s, batch {args.batch_size}, {args.threads} threads, {device}, "
+          f"median [min-max] of {args.repeats} interleaved rounds")
+    rows = []
+    for name in closures:
+        if not name.endswith(" pipeline"):
+            continue
+        row = name.removesuffix(" pipeline")
+        pipeline, bare = rounds[name], rounds[f"{row} bare"]
+        ratio = [p / b for p, b in zip(pipeline, bare)]
+        rows.append({"step": row, "pipeline_per_s": _spread(pipeline), "bare_per_s": _spread(bare),
+                     "pipeline_over_bare": _spread(ratio)})
+        print(f"  {row:<24} pipeline {_fmt(pipeline)}  bare {_fmt(bare)}  pipeline/bare {_fmt(ratio, '.2f')}")
+    figures = {"learner": rows, "threads": args.threads, "batch_size": args.batch_size, "repeats": args.repeats}
+    paper = rounds.get("double_dqn bf16 pipeline")
+    recipe = next((rounds[name] for name in rounds if name.startswith("recipe") and name.endswith("pipeline")), None)
+    if paper and recipe:
+        speedup = [r / p for r, p in zip(recipe, paper)]
+        figures["recipe_over_double_dqn_bf16"] = _spread(speedup)
+        print(f"  recipe update / paper Double-DQN update (bf16): {_fmt(speedup, '.2f')}")
+    return figures
+
+
+def _fmt(values: list[float], spec: str = "7.2f") -> str:
+    spread = _spread(values)
+    return f"{spread['median']:{spec}} [{spread['min']:.2f}-{spread['max']:.2f}]"

@@ -22,8 +22,9 @@ def expand_observation(
     local_reference: bool = False,
     remaining_ink: bool = False,
     coordinates: bool = False,
+    dtype: torch.dtype = torch.float32,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Global ``[..., C, M, M]`` and local ``[..., c, N, N]`` float32 streams of Sec. 4.1.
+    """Global ``[..., C, M, M]`` and local ``[..., c, N, N]`` streams of Sec. 4.1, in ``dtype``.
 
     Reads ``"canvas"``, ``"reference"`` (packed uint8 ``[..., P]``), ``"pen"`` (int64 ``[..., 2]``,
     ``(x, y)``) and ``"pen_down"`` (bool ``[..., 1]``) with any leading batch dimensions. The local
@@ -38,23 +39,28 @@ def expand_observation(
       what is left to do, without the network having to subtract two images;
     * ``coordinates``: ``x / M`` and ``y / M`` planes in the global stream (CoordConv), absolute
       positions for the stride-4 convolutions.
+
+    The global stream comes out channels-last in memory (a ``[..., C, M, M]`` view of ``[..., M, M, C]``
+    data), the layout the convolutions run fastest in, so no copy is needed before the network.
+    Every plane but the distance map is exactly 0/1, so ``dtype=torch.bfloat16`` (the network's
+    autocast type) loses nothing there and halves the memory traffic.
     """
-    generated = canvas.unpack_canvas(td.get("canvas"), canvas_size).to(torch.float32)
-    reference = canvas.unpack_canvas(td.get("reference"), canvas_size).to(torch.float32)
+    generated = canvas.unpack_canvas(td.get("canvas"), canvas_size).to(dtype)
+    reference = canvas.unpack_canvas(td.get("reference"), canvas_size).to(dtype)
     pen = td.get("pen")
-    pen_down = td.get("pen_down").to(torch.float32)
-    global_planes = [generated, reference, distance_map(pen, canvas_size), pen_down.unsqueeze(-1).expand_as(generated)]
+    pen_down = td.get("pen_down").to(dtype)
+    global_planes = [generated, reference, distance_map(pen, canvas_size).to(dtype), pen_down.unsqueeze(-1).expand_as(generated)]
     local_images = [generated, reference] if local_reference else [generated]
     if remaining_ink:
         remaining = reference * (1.0 - generated)
         global_planes.append(remaining)
         local_images.append(remaining)
     if coordinates:
-        grid = torch.arange(canvas_size, device=pen.device, dtype=torch.float32) / canvas_size
+        grid = torch.arange(canvas_size, device=pen.device, dtype=torch.float32).div(canvas_size).to(dtype)
         global_planes.append(grid.expand_as(generated))
         global_planes.append(grid.unsqueeze(-1).expand_as(generated))
     return (
-        torch.stack(global_planes, dim=-3),
+        torch.stack(global_planes, dim=-1).movedim(-1, -3),
         torch.stack([local_patch(image, pen, patch_size) for image in local_images], dim=-3),
     )
 

@@ -32,7 +32,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
-from tensordict import TensorDict, TensorDictBase
 from torch import nn
 from torchrl.data import Categorical
 from torchrl.modules import QValueActor
@@ -102,19 +101,23 @@ class QNetwork(nn.Module):
             nn.ReLU() if hidden_activation else nn.Identity(),
             nn.Linear(hidden_size, num_actions),
         )
+        # A memory layout, not a change of arithmetic: channels-last convolutions run ~1.3x faster on
+        # this project's CPUs (oneDNN); expand_observation builds the global stream in that layout.
+        self.global_network.to(memory_format=torch.channels_last)
 
     def forward(self, global_stream: torch.Tensor, local_patch: torch.Tensor, time: torch.Tensor | None = None) -> torch.Tensor:
+        global_stream = global_stream.contiguous(memory_format=torch.channels_last)
         features = [self.global_network(global_stream), self.local_network(local_patch)]
         if self.options["time_features"]:
             features.append(time.to(features[0].dtype))
         return self.output_network(torch.cat(features, dim=-1))
 
-    def expand(self, td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+    def expand(self, td, dtype: torch.dtype = torch.float32) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """The network's three inputs from compact observations (``OBSERVATION_KEYS``, batch ``[B]``)."""
         options = self.options
         global_stream, local = expand_observation(
             td, options["canvas_size"], options["patch_size"], options["local_reference"], options["remaining_ink"],
-            options["coordinates"],
+            options["coordinates"], dtype,
         )
         time = (time_features(td.get("step_count"), options["total_strokes"], options["pixel_strokes"])
                 if options["time_features"] else None)
@@ -140,46 +143,34 @@ class SketchQNetwork(nn.Module):
 
     The replay buffer stores bit-packed canvases (882 bytes) instead of 4 x 84 x 84 floats; the
     streams are expanded here, on the network's device, for every forward pass. Any leading batch
-    shape is accepted. ``bf16=True`` runs the network under ``torch.autocast`` in bfloat16 and
-    returns float32 Q-values, so losses and argmax stay in full precision.
-
-    The streams of the last call are kept and reused when the very same input tensors come back
-    unmodified (same objects, same version counters): Double-DQN evaluates the next state with the
-    online and the target parameters, and this saves one of its three expansions.
+    shape is accepted. ``bf16=True`` builds the streams in bfloat16 and runs the network under
+    ``torch.autocast``, returning float32 Q-values, so losses and argmax stay in full precision.
+    ``compile=True`` runs expansion and network through ``torch.compile``, which fuses the
+    expansion's many small tensor operations (python -m torchrl_sketch.bench learner).
     """
 
-    def __init__(self, qnet: QNetwork, bf16: bool = False) -> None:
+    def __init__(self, qnet: QNetwork, bf16: bool = False, compile: bool = False) -> None:
         super().__init__()
         self.qnet = qnet
         self.bf16 = bf16
-        self._cached_inputs: tuple[tuple[torch.Tensor, int], ...] = ()
-        self._cached_streams: tuple[torch.Tensor, torch.Tensor, torch.Tensor | None] | None = None
+        self._q_values = torch.compile(self._expand_and_evaluate) if compile else self._expand_and_evaluate
 
-    def _streams(self, *inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
-        cached = self._cached_inputs
-        if len(cached) == len(inputs) and all(x is c and x._version == v for x, (c, v) in zip(inputs, cached)):
-            return self._cached_streams
-        observation = TensorDict(
-            {key: x.reshape(-1, x.shape[-1]) for key, x in zip(OBSERVATION_KEYS, inputs)},
-            batch_size=[inputs[0].shape[:-1].numel()],
-        )
-        self._cached_streams = self.qnet.expand(observation)
-        self._cached_inputs = tuple((x, x._version) for x in inputs)
-        return self._cached_streams
+    def _expand_and_evaluate(self, *inputs: torch.Tensor) -> torch.Tensor:
+        observation = {key: x.reshape(-1, x.shape[-1]) for key, x in zip(OBSERVATION_KEYS, inputs)}
+        streams = self.qnet.expand(observation, torch.bfloat16 if self.bf16 else torch.float32)
+        with torch.autocast(inputs[0].device.type, dtype=torch.bfloat16, enabled=self.bf16):
+            return self.qnet(*streams).float()
 
     def forward(
         self, canvas: torch.Tensor, reference: torch.Tensor, pen: torch.Tensor, pen_down: torch.Tensor,
         step_count: torch.Tensor,
     ) -> torch.Tensor:
-        batch_shape = canvas.shape[:-1]
-        streams = self._streams(canvas, reference, pen, pen_down, step_count)
-        with torch.autocast(canvas.device.type, dtype=torch.bfloat16, enabled=self.bf16):
-            q_values = self.qnet(*streams)
-        return q_values.float().reshape(*batch_shape, -1)
+        q_values = self._q_values(canvas, reference, pen, pen_down, step_count)
+        return q_values.reshape(*canvas.shape[:-1], -1)
 
 
 def make_qvalue_actor(
-    qnet: QNetwork | None = None, device: torch.device | str = "cpu", bf16: bool = False
+    qnet: QNetwork | None = None, device: torch.device | str = "cpu", bf16: bool = False, compile: bool = False
 ) -> QValueActor:
     """Greedy TorchRL actor over the 242 actions.
 
@@ -188,7 +179,7 @@ def make_qvalue_actor(
     ``DQNLoss`` as the value network. ``qnet`` defaults to a freshly initialised :class:`QNetwork`.
     """
     qnet = QNetwork() if qnet is None else qnet
-    module = SketchQNetwork(qnet, bf16=bf16).to(device)
+    module = SketchQNetwork(qnet, bf16=bf16, compile=compile).to(device)
     return QValueActor(
         module,
         in_keys=list(OBSERVATION_KEYS),
@@ -202,7 +193,7 @@ def agent_state(actor: QValueActor) -> dict:
     return {"actor": actor.state_dict(), "network": dict(actor.module[0].module.qnet.options)}
 
 
-def load_agent(path: str | Path, device: torch.device | str = "cpu", bf16: bool = False) -> QValueActor:
+def load_agent(path: str | Path, device: torch.device | str = "cpu", bf16: bool = False, compile: bool = False) -> QValueActor:
     """The greedy Q-value actor of an agent or pre-training checkpoint.
 
     Agent checkpoints (Double-DQN) hold the actor's state dict under ``"actor"``; pre-training
@@ -224,9 +215,9 @@ def load_agent(path: str | Path, device: torch.device | str = "cpu", bf16: bool 
         options = dict(hidden_activation=bool(legacy.get("hidden_activation", True)), local_reference=local_weight.shape[1] == 2)
     qnet = QNetwork(**options)
     if "actor" in checkpoint:
-        actor = make_qvalue_actor(qnet, device=device, bf16=bf16)
+        actor = make_qvalue_actor(qnet, device=device, bf16=bf16, compile=compile)
         actor.load_state_dict(checkpoint["actor"])
     else:
         qnet.load_state_dict(checkpoint["qnet"])
-        actor = make_qvalue_actor(qnet, device=device, bf16=bf16)
+        actor = make_qvalue_actor(qnet, device=device, bf16=bf16, compile=compile)
     return actor.eval()

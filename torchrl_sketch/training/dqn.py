@@ -148,8 +148,9 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
     references = references.to(device)
 
     # ---- model: the pre-trained Q-network, then epsilon-greedy exploration around it
-    actor = (load_agent(pretrained, device, bf16=dqn.bf16).train() if pretrained is not None
-             else make_qvalue_actor(make_qnetwork(cfg.model, cfg.env), device=device, bf16=dqn.bf16))
+    compile = bool(cfg.model.compile)
+    actor = (load_agent(pretrained, device, bf16=dqn.bf16, compile=compile).train() if pretrained is not None
+             else make_qvalue_actor(make_qnetwork(cfg.model, cfg.env), device=device, bf16=dqn.bf16, compile=compile))
     make_env_fn = _EnvFactory(cfg, references, categories, classifier_path, cfg.seed, int(cfg.collector.num_envs))
     env = make_env_fn()
     exploration = EGreedyModule(env.action_spec, eps_init=dqn.epsilon, eps_end=dqn.epsilon, annealing_num_steps=1)

@@ -118,6 +118,7 @@ class SketchExpert(nn.Module):
         self.register_buffer("stamp_masks", _stamp_masks(offsets, stamp_valid))
         self._cached_ids: torch.Tensor | None = None
         self._cached_tables: tuple[torch.Tensor, ...] = ()
+        self.clean_first = False
 
     def __len__(self) -> int:
         return len(self.edges)
@@ -173,6 +174,8 @@ class SketchExpert(nn.Module):
 
         points = torch.cat([starts, ends], dim=1)
         off_vertex = ~((points == here).all(-1) & torch.cat([valid, valid], dim=1)).any(1)
+        if self.clean_first:
+            off_vertex = torch.ones_like(off_vertex)
         on_ink = torch.zeros_like(on_edge)
         clean_move = torch.zeros_like(pen)
         rows = off_vertex.nonzero().squeeze(1)
@@ -189,6 +192,8 @@ class SketchExpert(nn.Module):
         travelling = ~on_edge & ~on_ink & (nearest < _FAR)
         travel_to = points.gather(1, target_index.view(-1, 1, 1).expand(-1, 1, 2)).squeeze(1)
 
+        if self.clean_first:
+            on_edge = on_edge & ~on_ink
         move = torch.where(on_edge.unsqueeze(1), edge_move, torch.where(on_ink.unsqueeze(1), clean_move, 0))
         move = torch.where(travelling.unsqueeze(1), _first_move(travel_to - pen), move)
         return canvas.encode_action(move[:, 0], move[:, 1], (on_edge | on_ink).to(torch.int64))

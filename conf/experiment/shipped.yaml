@@ -1,0 +1,52 @@
+# @package _global_
+# The shipped agent (checkpoints/agent_dqn.pt) in one command:
+#   python -m torchrl_sketch.train +experiment=shipped
+# Beyond the paper: the network also sees the reference patch, the remaining ink and the time left;
+# pre-training is DAgger with the closed-loop expert; Double-DQN keeps DQfD's large-margin loss on the
+# expert's action, n-step returns and a share of demonstrations, after calibrating the Q-head to the
+# expert's returns. Table 2's episode, reward, gamma, epsilon, replay size, batch and target period stay.
+threads: 2
+stages:
+  classifier: checkpoints/classifier_paper13.pt
+  pretrain: null
+  dqn: true
+  evaluate: true
+model:
+  local_reference: true
+  remaining_ink: true
+  time_features: true
+  coordinates: false
+  compile: true
+pretrain:
+  source: dagger
+  epochs: 40000
+  lr: 3.0e-4
+  bf16: true
+  total_strokes: 150        # evaluate in the Double-DQN episode
+  eval:
+    interval: 5000
+  dagger:
+    iterations: 8
+    rollouts_per_iteration: 1000
+    beta_start: 1.0
+    beta_decay: 0.5
+    dataset_cap: 1200000
+dqn:
+  bf16: true
+  max_total_strokes: 100000
+  updates_per_batch: 32     # one update per 4 strokes
+  warmup_frames: 2000
+  n_steps: 3
+  margin:
+    weight: 1.0
+    margin: 0.8
+  demonstrations:
+    share: 0.25
+    episodes: 256
+  calibration:
+    updates: 1000
+    lr: 1.0e-4
+  eval:
+    interval: 20000
+optim:
+  lr: 1.0e-5
