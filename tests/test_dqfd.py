@@ -14,9 +14,9 @@ from torchrl_sketch.models import QNetwork, SketchQNetwork, make_qvalue_actor
 from torchrl_sketch.models.qnet import OBSERVATION_KEYS
 from torchrl_sketch.runs import load_checkpoint
 from torchrl_sketch.training.dagger import AggregatedDataset, dagger_rollout
-from torchrl_sketch.training.dqfd import DQfDLoss, large_margin_loss, monte_carlo_returns
+from torchrl_sketch.training.dqfd import DQfDLoss, calibrate_value_offset, large_margin_loss, monte_carlo_returns
 from torchrl_sketch.training.dqn import run_dqn
-from torchrl_sketch.training.expert import EXPERT_IN_KEYS, build_expert
+from torchrl_sketch.training.expert import EXPERT_IN_KEYS, build_expert, expert_policy
 
 torch.set_num_threads(1)
 
@@ -138,3 +138,25 @@ def compose_path(value):
     from torchrl_sketch.train import resolve_checkpoint
 
     return resolve_checkpoint(value)
+
+
+def test_calibration_moves_q_values_to_the_returns_and_keeps_every_ranking(sketches):
+    references, expert = sketches
+    torch.manual_seed(0)
+    actor = make_qvalue_actor(QNetwork(time_features=True, total_strokes=30, pixel_strokes=30))
+    env = SketchEnv(references, 9, pixel_strokes=30, total_strokes=30)
+    with torch.no_grad():
+        episodes = env.rollout(30, expert_policy(expert), auto_reset=False,
+                               tensordict=env.reset(TensorDict(reference_index=torch.arange(9), batch_size=[9])))
+    episodes["expert_action"] = episodes["action"]
+    samples = episodes.reshape(-1)
+    returns = monte_carlo_returns(episodes["next", "reward"].squeeze(-1), 0.9).reshape(-1)
+    before = actor(samples.clone())["action_value"]
+    fit = calibrate_value_offset(actor.module[0].module, samples, returns, ridge=1e-3)
+    after = actor(samples.clone())["action_value"]
+    assert fit["calibration/rms_after"] < 0.5 * fit["calibration/rms_before"]
+    shift = after - before
+    assert torch.allclose(shift, shift[:, :1].expand_as(shift), atol=1e-4), "one offset per state, for every action"
+    assert torch.equal(after.argmax(-1), before.argmax(-1)), "the greedy policy is unchanged"
+    expert_q = after.gather(-1, samples["expert_action"][:, None]).squeeze(-1)
+    assert (expert_q - returns).square().mean().sqrt().item() == pytest.approx(fit["calibration/rms_after"], rel=1e-3)

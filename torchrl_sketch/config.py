@@ -194,8 +194,8 @@ class DemonstrationsConfig:
 
 @dataclass
 class CalibrationConfig:
-    updates: int = MISSING
-    lr: float = MISSING
+    enabled: bool = MISSING
+    ridge: float = MISSING
 
 
 @dataclass
@@ -385,7 +385,7 @@ POSITIVE = (
     "threads", "data.train_size", "data.canvas_size", "env.total_strokes", "env.similarity_scale",
     "env.slow_threshold", "dqn.total_strokes", "dqn.max_total_strokes", "dqn.buffer_size", "dqn.batch_size",
     "dqn.target_update", "dqn.updates_per_batch", "dqn.checkpoint_interval", "dqn.n_steps", "dqn.eval.interval",
-    "dqn.eval.sketches_per_category", "dqn.demonstrations.episodes", "dqn.calibration.lr", "optim.lr",
+    "dqn.eval.sketches_per_category", "dqn.demonstrations.episodes", "optim.lr",
     "pretrain.epochs", "pretrain.batch_size", "pretrain.lr", "pretrain.max_strokes", "pretrain.total_strokes",
     "pretrain.references_per_refresh", "pretrain.refresh_every", "pretrain.log_interval",
     "pretrain.checkpoint_interval", "pretrain.eval.interval", "pretrain.eval.heldout_references",
@@ -396,7 +396,7 @@ POSITIVE = (
     "data.limit_per_category", "classifier.max_per_category",
 )
 NON_NEGATIVE = (
-    "data.margin", "dqn.warmup_frames", "dqn.margin.weight", "dqn.margin.margin", "dqn.calibration.updates",
+    "data.margin", "dqn.warmup_frames", "dqn.margin.weight", "dqn.margin.margin", "dqn.calibration.ridge",
     "env.step_penalty", "env.pixel_strokes", "dqn.pixel_strokes", "collector.init_random_frames",
     "collector.num_workers", "classifier.train.weight_decay", "classifier.augment.max_shift",
     "pretrain.style.long_move_bias",

@@ -27,6 +27,6 @@ margin:
 demonstrations:
   share: 0.0                # share of every batch drawn from the expert's own transitions
   episodes: 256             # expert episodes kept in the demonstration buffer
-calibration:
-  updates: 0                # Adam steps fitting Q(s, a_E) to the expert's Monte-Carlo returns before TD
-  lr: 1.0e-4
+calibration:                # before TD: every Q-value of a state shifted by one fitted offset (ranking kept),
+  enabled: false            # so that Q(s, a_E) matches the expert's Monte-Carlo return
+  ridge: 1.0                # ridge penalty of that least-squares fit

@@ -48,7 +48,7 @@ dqn:
   demonstrations:
     share: 0.0
   calibration:
-    updates: 0
+    enabled: false
 optim:
   lr: 1.0e-6
 collector:

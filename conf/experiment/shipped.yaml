@@ -44,8 +44,7 @@ dqn:
     share: 0.25
     episodes: 256
   calibration:
-    updates: 1000
-    lr: 1.0e-4
+    enabled: true
   eval:
     interval: 20000
 optim:

@@ -106,11 +106,15 @@ class QNetwork(nn.Module):
         self.global_network.to(memory_format=torch.channels_last)
 
     def forward(self, global_stream: torch.Tensor, local_patch: torch.Tensor, time: torch.Tensor | None = None) -> torch.Tensor:
+        return self.output_network[-1](self.hidden(global_stream, local_patch, time))
+
+    def hidden(self, global_stream: torch.Tensor, local_patch: torch.Tensor, time: torch.Tensor | None = None) -> torch.Tensor:
+        """The FC 512 activations, the features every Q-value is an affine function of."""
         global_stream = global_stream.contiguous(memory_format=torch.channels_last)
         features = [self.global_network(global_stream), self.local_network(local_patch)]
         if self.options["time_features"]:
             features.append(time.to(features[0].dtype))
-        return self.output_network(torch.cat(features, dim=-1))
+        return self.output_network[:-1](torch.cat(features, dim=-1))
 
     def expand(self, td, dtype: torch.dtype = torch.float32) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """The network's three inputs from compact observations (``OBSERVATION_KEYS``, batch ``[B]``)."""

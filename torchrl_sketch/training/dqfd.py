@@ -8,8 +8,12 @@ supervised signal during TD learning:
   ``J_E = max_a [Q(s, a) + l(a_E, a)] - Q(s, a_E)`` (``l = margin`` for ``a != a_E``, 0 for the
   expert's action ``a_E``), on every sample that carries ``"expert_action"``: demonstrations, and
   the agent's own transitions labelled by the closed-loop expert (DAgger's labels);
-* :func:`monte_carlo_returns`: the discounted returns of whole expert episodes, the targets that
-  calibrate the Q-head to the environment's reward scale before the first TD step.
+* :func:`calibrate_value_offset`: before the first TD step, moves the Q-head from the logits'
+  scale to the returns' without changing any ranking: every Q-value of a state gets the same
+  offset ``u . h(s) + c`` (``h`` the FC 512 features), fitted by ridge regression so that
+  ``Q(s, a_E)`` matches the expert's Monte-Carlo return (:func:`monte_carlo_returns`). Adding ``u``
+  to every row of the last layer's weights and ``c`` to its biases is that offset, so the greedy
+  policy the pre-training learnt is exactly the one Double-DQN starts from.
 """
 
 from __future__ import annotations
@@ -70,6 +74,36 @@ def large_margin_loss(q_values: torch.Tensor, expert_action: torch.Tensor, margi
     expert = expert_action.reshape(-1, 1)
     margins = torch.full_like(q_values, margin).scatter(-1, expert, 0.0)
     return ((q_values + margins).amax(-1) - q_values.gather(-1, expert).squeeze(-1)).mean()
+
+
+@torch.no_grad()
+def calibrate_value_offset(network, samples: TensorDictBase, returns: torch.Tensor, ridge: float,
+                           chunk: int = 1024) -> dict[str, float]:
+    """Fit and apply the per-state offset of the module docstring; returns the fit's RMS error before and after.
+
+    ``network`` is the actor's :class:`~torchrl_sketch.models.SketchQNetwork`; ``samples`` hold its
+    observation keys and ``"expert_action"``; ``returns`` are the expert's returns in those states.
+    """
+    from torchrl_sketch.models.qnet import OBSERVATION_KEYS
+
+    qnet, last = network.qnet, network.qnet.output_network[-1]
+    features, expert_q = [], []
+    for start in range(0, len(samples), chunk):
+        part = samples[start : start + chunk]
+        streams = qnet.expand({key: part[key] for key in OBSERVATION_KEYS}, torch.bfloat16 if network.bf16 else torch.float32)
+        with torch.autocast(streams[0].device.type, dtype=torch.bfloat16, enabled=network.bf16):
+            hidden = qnet.hidden(*streams).float()
+        features.append(hidden)
+        expert_q.append(last(hidden).gather(-1, part["expert_action"].reshape(-1, 1)).squeeze(-1))
+    hidden, expert_q = torch.cat(features), torch.cat(expert_q)
+    design = torch.cat([hidden, torch.ones_like(hidden[:, :1])], dim=1)
+    residual = returns.to(design) - expert_q
+    gram = design.T @ design + ridge * torch.eye(design.shape[1], device=design.device)
+    offset = torch.linalg.solve(gram, design.T @ residual)
+    last.weight.add_(offset[:-1].to(last.weight.dtype))
+    last.bias.add_(offset[-1].to(last.bias.dtype))
+    return {"calibration/rms_before": float(residual.square().mean().sqrt()),
+            "calibration/rms_after": float((residual - design @ offset).square().mean().sqrt())}
 
 
 def monte_carlo_returns(rewards: torch.Tensor, gamma: float) -> torch.Tensor:

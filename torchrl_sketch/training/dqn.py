@@ -14,7 +14,8 @@ Beyond the paper, each a switch of ``conf/dqn`` that ``+experiment=paper`` leave
 the expert's action in every sampled state (``margin.weight``; the agent's transitions are labelled
 by the closed-loop expert as they are collected), expert demonstrations kept in their own buffer
 and sampled at a fixed share of every batch (``demonstrations``), and a calibration of the Q-head to
-the expert's Monte-Carlo returns before the first TD step (``calibration.updates``).
+the expert's Monte-Carlo returns before the first TD step that leaves the greedy policy unchanged
+(``calibration.enabled``).
 
 Checkpoints are atomic and carry everything needed to resume with the same step count; every
 ``eval.interval`` strokes the greedy agent redraws the evaluation sketches (``eval/similarity``).
@@ -50,7 +51,7 @@ from torchrl_sketch.training.common import (
     make_logger,
     training_references,
 )
-from torchrl_sketch.training.dqfd import DQfDLoss, large_margin_loss, monte_carlo_returns
+from torchrl_sketch.training.dqfd import DQfDLoss, calibrate_value_offset, monte_carlo_returns
 from torchrl_sketch.training.expert import EXPERT_IN_KEYS, SketchExpert, expert_policy
 
 CHECKPOINT = "checkpoints/dqn_last.pt"
@@ -100,7 +101,7 @@ def make_loss(cfg: DictConfig, actor, action_spec) -> DQNLoss:
 def uses_expert(cfg: DictConfig) -> bool:
     """Whether any DQfD switch needs the closed-loop expert."""
     dqn = cfg.dqn
-    return dqn.margin.weight > 0 or dqn.demonstrations.share > 0 or dqn.calibration.updates > 0
+    return dqn.margin.weight > 0 or dqn.demonstrations.share > 0 or dqn.calibration.enabled
 
 
 @torch.no_grad()
@@ -115,29 +116,6 @@ def demonstrations(cfg: DictConfig, expert: SketchExpert, env: SketchEnv, genera
     episodes = demo_env.rollout(env.total_strokes, expert_policy(expert), auto_reset=False, tensordict=start)
     episodes["expert_action"] = episodes["action"]
     return episodes
-
-
-def calibrate(cfg: DictConfig, loss_module: DQNLoss, episodes: TensorDict, logger, generator: torch.Generator) -> None:
-    """Fit ``Q(s, a_E)`` to the expert's Monte-Carlo returns (with the margin term) before any TD step."""
-    settings = cfg.dqn.calibration
-    returns = monte_carlo_returns(episodes["next", "reward"].squeeze(-1), float(cfg.dqn.gamma)).reshape(-1)
-    samples = episodes.reshape(-1).select(*OBSERVATION_KEYS, "expert_action")
-    actor = loss_module.value_network
-    optimizer = torch.optim.Adam(loss_module.value_network_params.parameters(), lr=float(settings.lr), fused=True)
-    for update in range(int(settings.updates)):
-        index = torch.randint(len(samples), (int(cfg.dqn.batch_size),), generator=generator)
-        batch = samples[index.to(samples.device)]
-        with loss_module.value_network_params.to_module(actor, preserve_module_state=False):
-            q_values = actor(batch.clone(False))["action_value"]
-        expert_q = q_values.gather(-1, batch["expert_action"].unsqueeze(-1)).squeeze(-1)
-        regression = (expert_q - returns[index.to(returns.device)]).square().mean()
-        margin = large_margin_loss(q_values, batch["expert_action"], float(cfg.dqn.margin.margin))
-        loss = regression + float(cfg.dqn.margin.weight) * margin
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-        if update % 50 == 0 or update == int(settings.updates) - 1:
-            log_metrics(logger, {"calibration/regression": float(regression), "calibration/margin": float(margin)}, update)
 
 
 def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_path: Path) -> Path:
@@ -169,7 +147,7 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
     generator = torch.Generator().manual_seed(int(cfg.seed))
     logger = make_logger(cfg, run_dir, "dqn")
     demo_buffer = None
-    if expert is not None and (demo_share > 0 or dqn.calibration.updates > 0):
+    if expert is not None and (demo_share > 0 or dqn.calibration.enabled):
         episodes = demonstrations(cfg, expert, env, generator)
         if demo_share > 0:
             demo_buffer = make_replay_buffer(cfg, episodes.numel(), device)
@@ -187,8 +165,10 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
         generator.set_state(state["generator"])
         print(f"resumed {checkpoint_path} at {frames} frames, {updates} updates")
     else:
-        if dqn.calibration.updates > 0:
-            calibrate(cfg, loss_module, episodes, logger, generator)
+        if dqn.calibration.enabled:
+            returns = monte_carlo_returns(episodes["next", "reward"].squeeze(-1), float(dqn.gamma)).reshape(-1)
+            log_metrics(logger, calibrate_value_offset(actor.module[0].module, episodes.reshape(-1), returns,
+                                                       float(dqn.calibration.ridge)), 0)
         target_updater.step()
     eval_references = evaluation_references(cfg, int(dqn.eval.sketches_per_category)).to(device)
 

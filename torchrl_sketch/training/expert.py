@@ -3,14 +3,17 @@
 It knows each reference's strokes (the Quick, Draw! polylines fitted to the canvas) as a list of
 *edges*: the patch-sized moves :func:`torchrl_sketch.canvas.densify_stroke` cuts them into, which are
 exactly the moves that rasterised the reference. From any observation (canvas, pen, step count and
-``reference_id``, the row of the reference bank) it acts by three rules:
+``reference_id``, the row of the reference bank) it acts by four rules:
 
 1. **Draw** an edge that starts (or ends) under the pen and still has at least ``min_gain`` of its
    pixels missing from the canvas: the earliest such edge in drawing order, forwards before
    backwards, so on a blank canvas it retraces the human's own stroke order;
-2. otherwise **travel** with the pen up, one patch-sized move towards the nearest end point of an
+2. otherwise, when the pen is off every edge's end points (where a learner's moves leave it),
+   **continue on the ink**: the pen-down move that inks the most missing reference pixels, at least
+   ``min_gain``, and nothing off the reference;
+3. otherwise **travel** with the pen up, one patch-sized move towards the nearest end point of an
    edge that still has ink missing (fewest moves, then shortest distance, then drawing order);
-3. otherwise (nothing left) **stay** with the pen up.
+4. otherwise (nothing left) **stay** with the pen up.
 
 So it continues a half-drawn canvas, redraws what a learner drew off the line, and lifts the pen
 to reach a separate stroke when the ink around the pen is done. The open-loop tracer (replaying
@@ -118,7 +121,6 @@ class SketchExpert(nn.Module):
         self.register_buffer("stamp_masks", _stamp_masks(offsets, stamp_valid))
         self._cached_ids: torch.Tensor | None = None
         self._cached_tables: tuple[torch.Tensor, ...] = ()
-        self.clean_first = False
 
     def __len__(self) -> int:
         return len(self.edges)
@@ -174,8 +176,6 @@ class SketchExpert(nn.Module):
 
         points = torch.cat([starts, ends], dim=1)
         off_vertex = ~((points == here).all(-1) & torch.cat([valid, valid], dim=1)).any(1)
-        if self.clean_first:
-            off_vertex = torch.ones_like(off_vertex)
         on_ink = torch.zeros_like(on_edge)
         clean_move = torch.zeros_like(pen)
         rows = off_vertex.nonzero().squeeze(1)
@@ -192,8 +192,6 @@ class SketchExpert(nn.Module):
         travelling = ~on_edge & ~on_ink & (nearest < _FAR)
         travel_to = points.gather(1, target_index.view(-1, 1, 1).expand(-1, 1, 2)).squeeze(1)
 
-        if self.clean_first:
-            on_edge = on_edge & ~on_ink
         move = torch.where(on_edge.unsqueeze(1), edge_move, torch.where(on_ink.unsqueeze(1), clean_move, 0))
         move = torch.where(travelling.unsqueeze(1), _first_move(travel_to - pen), move)
         return canvas.encode_action(move[:, 0], move[:, 1], (on_edge | on_ink).to(torch.int64))
