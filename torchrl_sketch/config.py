@@ -162,6 +162,7 @@ class PretrainConfig:
     epochs: int = MISSING
     batch_size: int = MISSING
     lr: float = MISSING
+    lr_end: float = MISSING
     max_strokes: int = MISSING
     total_strokes: int = MISSING
     references_per_refresh: int = MISSING
@@ -386,7 +387,7 @@ POSITIVE = (
     "env.slow_threshold", "dqn.total_strokes", "dqn.max_total_strokes", "dqn.buffer_size", "dqn.batch_size",
     "dqn.target_update", "dqn.updates_per_batch", "dqn.checkpoint_interval", "dqn.n_steps", "dqn.eval.interval",
     "dqn.eval.sketches_per_category", "dqn.demonstrations.episodes", "optim.lr",
-    "pretrain.epochs", "pretrain.batch_size", "pretrain.lr", "pretrain.max_strokes", "pretrain.total_strokes",
+    "pretrain.epochs", "pretrain.batch_size", "pretrain.lr", "pretrain.lr_end", "pretrain.max_strokes", "pretrain.total_strokes",
     "pretrain.references_per_refresh", "pretrain.refresh_every", "pretrain.log_interval",
     "pretrain.checkpoint_interval", "pretrain.eval.interval", "pretrain.eval.heldout_references",
     "pretrain.eval.sketches_per_category", "pretrain.dagger.iterations", "pretrain.dagger.rollouts_per_iteration",

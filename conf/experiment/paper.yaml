@@ -28,6 +28,7 @@ pretrain:
   epochs: 60000
   batch_size: 128
   lr: 1.0e-5
+  lr_end: 1.0e-5
   max_strokes: 100
   total_strokes: 100
 dqn:

@@ -21,6 +21,7 @@ pretrain:
   source: dagger
   epochs: 40000
   lr: 3.0e-4
+  lr_end: 3.0e-5
   bf16: true
   total_strokes: 150        # evaluate in the Double-DQN episode
   eval:

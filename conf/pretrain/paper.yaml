@@ -7,6 +7,7 @@ source: random_strokes      # random_strokes (the paper) | expert: the expert's 
 epochs: 60000               # 60e3 epochs; one epoch = one Adam step on batch_size samples
 batch_size: 128
 lr: 1.0e-5
+lr_end: ${.lr}              # cosine decay to this rate over the epochs (equal to lr: constant, as in the paper)
 max_strokes: 100            # strokes (agent moves) per random reference: uniform in 1..max_strokes
 total_strokes: 100          # moves of the greedy evaluation rollout on real sketches
 references_per_refresh: 128 # random references per sample pool (about max_strokes / 2 samples each)

@@ -34,6 +34,7 @@ default).
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
@@ -75,6 +76,12 @@ def _generator(seed: int, stream: int, index: int = 0) -> torch.Generator:
 def stroke_style(cfg: DictConfig) -> StrokeStyle:
     """The random-reference style of ``pretrain.style``."""
     return StrokeStyle(**OmegaConf.to_container(cfg.pretrain.style, resolve=True))
+
+
+def learning_rate(cfg: DictConfig, epoch: int) -> float:
+    """Cosine decay from ``pretrain.lr`` to ``pretrain.lr_end`` over the epochs (constant when they are equal)."""
+    start, end, epochs = float(cfg.pretrain.lr), float(cfg.pretrain.lr_end), int(cfg.pretrain.epochs)
+    return end + 0.5 * (start - end) * (1.0 + math.cos(math.pi * epoch / epochs))
 
 
 def supervised_loss(network: SketchQNetwork, batch: TensorDict) -> tuple[torch.Tensor, torch.Tensor]:
@@ -225,6 +232,8 @@ def run_pretraining(cfg: DictConfig, run_dir: Path) -> Path:
     running_loss, running_correct, running_count, tic = 0.0, 0, 0, time.perf_counter()
     progress = tqdm(range(start_epoch, epochs), initial=start_epoch, total=epochs, desc="pretrain", disable=not pretrain.progress)
     for epoch in progress:
+        for group in optimizer.param_groups:
+            group["lr"] = learning_rate(cfg, epoch)
         if epoch // refresh_every != pool_index:
             pool_index = epoch // refresh_every
             samples, batches = pools.pool(pool_index, logger, epoch)
