@@ -38,8 +38,9 @@ dqn:
   updates_per_batch: 32     # one update per 4 strokes
   warmup_frames: 2000
   n_steps: 3
+  loss_function: smooth_l1  # Huber TD error: bounded gradients while the values are still being learnt
   margin:
-    weight: 1.0
+    weight: 10.0            # the imitation term dominates: TD alone re-ranks actions it cannot yet value
     margin: 0.8
   demonstrations:
     share: 0.25
