@@ -57,9 +57,11 @@ class SketchEnv(EnvBase):
     ``r = theta(canvas after the step, category)``. The paper writes ``pixel_strokes >= total_strokes``
     while its Table 2 uses 100 and 150; we read it as ``pixel_strokes <= total_strokes``.
 
-    Every step costs O(stroke length): the pixels of one move are gathered from the packed bytes, the
-    squared-error count is updated only where new ink lands, and the new canvas is a fresh 882-byte
-    copy per environment, so tensors already handed out are never modified.
+    Every step costs O(stroke length) besides one copy of the packed canvas: the pixels of one move
+    are looked up in tables built once (:meth:`_build_tables`) and gathered from the packed bytes, the
+    squared-error count is updated only where new ink lands, and the new canvas is a fresh copy
+    (``M * M / 8`` bytes per environment), so tensors already handed out are never modified.
+    :meth:`advance` is the same step without TensorDicts, for the Gymnasium views.
     """
 
     NUM_ACTIONS = canvas.NUM_ACTIONS
@@ -120,20 +122,39 @@ class SketchEnv(EnvBase):
 
     # ------------------------------------------------------------------------------------ setup
     def _build_tables(self) -> None:
-        """Index tables of the hot path: displacement, flat pixel offsets and bit of every move."""
-        size, patch, half = self.canvas_size, self.PATCH_SIZE, self.MAX_STEP
+        """Lookup tables of the hot path, so a step is a short, fixed chain of gathers on ``[B, K]`` tensors.
+
+        Pixels are addressed on a padded grid of side ``W = M + 2 * margin`` whose margin holds every pixel
+        a stroke can reach from a pen on the canvas: the pixel ``(x, y)`` is the cell
+        ``(y + margin) * W + (x + margin)``. A stroke from the pen ``(px, py)`` covers the cells
+        ``py * W + px + stroke_cells[action]``; each cell maps to a byte of the packed canvas and the bit
+        of that byte (bit 0, no pixel, off the canvas). Pen-up actions and the unused table entries of
+        short strokes point into a region of bit-0 cells past the grid, so they ink nothing.
+        """
+        size, patch = self.canvas_size, self.PATCH_SIZE
         offsets, valid = canvas.stamp_table(patch)
+        margin = int(offsets.abs().max())
+        width = size + 2 * margin
+        nowhere = width * width  # first cell past the grid; pen cells (< size * width) stay past it
         moves = torch.arange(patch * patch)
-        delta = torch.stack([moves % patch - half, moves // patch - half], 1)
-        self._num_moves = patch * patch
-        self._move_delta = torch.cat([delta, delta]).to(self.device)
-        self._move_weights = torch.tensor([1, patch], device=self.device)
+        delta = torch.stack([moves % patch - self.MAX_STEP, moves // patch - self.MAX_STEP], 1)
+        stroke_cells = (offsets[..., 1] + margin) * width + offsets[..., 0] + margin
+        stroke_cells = torch.where(valid, stroke_cells, nowhere)
+        self._action_delta = torch.cat([delta, delta]).to(self.device)
+        self._action_weights = torch.tensor([1, patch], device=self.device)
+        self._pen_weights = torch.tensor([1, width], device=self.device)
+        self._stroke_cells = torch.cat([torch.full_like(stroke_cells, nowhere), stroke_cells]).to(self.device)
+        ys, xs = torch.meshgrid(torch.arange(width) - margin, torch.arange(width) - margin, indexing="ij")
+        on_canvas = ((xs >= 0) & (xs < size) & (ys >= 0) & (ys < size)).reshape(-1)
+        pixel = (ys * size + xs).reshape(-1)
+        cell_byte = torch.zeros(width * (width + size), dtype=torch.int64)
+        cell_bit = torch.zeros(width * (width + size), dtype=torch.uint8)
+        cell_byte[: width * width] = torch.where(on_canvas, pixel >> 3, 0)
+        cell_bit[: width * width] = torch.where(on_canvas, 1 << (pixel & 7), 0).to(torch.uint8)
+        self._cell_byte, self._cell_bit = cell_byte.to(self.device), cell_bit.to(self.device)
+        slow = (delta.abs() < self.slow_threshold).all(1)
+        self._slow_penalty = (torch.cat([slow, slow]) * torch.tensor(self.step_penalty, dtype=torch.float32)).to(self.device)
         self._pixel_reward_scale = -self.similarity_scale / (size * size)
-        self._move_centre = half * patch + half
-        self._move_offset_x = offsets[..., 0].to(self.device)
-        self._move_offset_y = offsets[..., 1].to(self.device)
-        self._move_valid = valid.to(self.device)
-        self._bit_values = torch.tensor([1 << i for i in range(8)], dtype=torch.uint8, device=self.device)
 
     def _make_specs(self) -> None:
         batch, size = self.batch_size, self.canvas_size
@@ -163,7 +184,7 @@ class SketchEnv(EnvBase):
     def _allocate_state(self) -> None:
         num_envs, device = self.batch_size[0], self.device
         packed = canvas.packed_size(self.canvas_size)
-        self._state = _EpisodeState()
+        self._state = EpisodeState()
         state = self._state
         state.reference_index = torch.zeros(num_envs, dtype=torch.int64, device=device)
         state.canvas = torch.zeros(num_envs, packed, dtype=torch.uint8, device=device)
@@ -178,6 +199,11 @@ class SketchEnv(EnvBase):
 
     def _set_seed(self, seed: int | None) -> None:
         self._generator.manual_seed(int(seed) if seed is not None else 0)
+
+    @property
+    def episode(self) -> EpisodeState:
+        """The current episode tensors (read them; :meth:`reset` and :meth:`advance` replace them)."""
+        return self._state
 
     @property
     def reference_index(self) -> torch.Tensor:
@@ -220,42 +246,42 @@ class SketchEnv(EnvBase):
 
     # ------------------------------------------------------------------------------------- step
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        state = self._state
-        action = tensordict.get("action").reshape(-1)
-        pen_down = (action >= self._num_moves).unsqueeze(1)
-        old = state.pen
-        new = (old + self._move_delta.index_select(0, action)).clamp_(0, self.canvas_size - 1)
-        made = new - old
-        made_move = (made * self._move_weights).sum(1).add_(self._move_centre)
-        x = old[:, 0:1] + self._move_offset_x.index_select(0, made_move)
-        y = old[:, 1:2] + self._move_offset_y.index_select(0, made_move)
-        inside = (x >= 0) & (x < self.canvas_size) & (y >= 0) & (y < self.canvas_size)
-        pixels = torch.where(inside, y * self.canvas_size + x, 0)
-        byte = pixels >> 3
-        bit = self._bit_values.take(pixels & 7)
-        fresh = (state.canvas.gather(1, byte) & bit) == 0
-        fresh &= self._move_valid.index_select(0, made_move) & inside
-        fresh &= pen_down
-        on_reference = ((state.reference.gather(1, byte) & bit) != 0) & fresh
-        delta = fresh.sum(1, keepdim=True) - 2 * on_reference.sum(1, keepdim=True)
-        new_canvas = state.canvas.clone()
-        new_canvas.scatter_add_(1, byte, bit * fresh)
-        state.canvas = new_canvas
-        state.error = state.error + delta
-        state.pen = new
-        state.pen_down = pen_down
-        step = state.step_count
-        state.step_count = step + 1
-        reward = self._reward(step, delta, made)
-        done = state.step_count >= self.total_strokes
+        reward, done = self.advance(tensordict.get("action"))
         return self._observation(
             {"reward": reward, "done": done, "terminated": done.clone(), "truncated": torch.zeros_like(done)}
         )
 
-    def _reward(self, step: torch.Tensor, delta: torch.Tensor, made: torch.Tensor) -> torch.Tensor:
+    def advance(self, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Apply one action per environment: the dynamics behind :meth:`step`, without TensorDicts.
+
+        ``action`` int64 ``[B]`` (or ``[B, 1]``). Returns ``reward`` float32 ``[B, 1]`` and ``done`` bool
+        ``[B, 1]``; the new observation is :attr:`episode`. The Gymnasium views call this directly: at
+        one or a few environments a step costs a few dozen small tensor operations, and TorchRL's
+        generic step checks would cost as much again.
+        """
+        state = self._state
+        action = action.reshape(-1)
+        target = state.pen + self._action_delta.index_select(0, action)
+        new = target.clamp(0, self.canvas_size - 1)
+        made_action = action + ((new - target) * self._action_weights).sum(1)
+        pen_cell = (state.pen * self._pen_weights).sum(1, keepdim=True)
+        cells = pen_cell + self._stroke_cells.index_select(0, made_action)
+        byte, bit = self._cell_byte.take(cells), self._cell_bit.take(cells)
+        new_ink = bit & ~state.canvas.gather(1, byte)
+        new_on_reference = new_ink & state.reference.gather(1, byte)
+        delta = torch.sub(new_ink.count_nonzero(1), new_on_reference.count_nonzero(1), alpha=2)
+        state.canvas = state.canvas.scatter_add(1, byte, new_ink)
+        state.error = state.error + delta.unsqueeze(1)
+        state.pen = new
+        state.pen_down = (made_action >= self.NUM_ACTIONS // 2).unsqueeze(1)
+        step = state.step_count
+        state.step_count = step + 1
+        reward = self._reward(step, delta, made_action)
+        return reward, state.step_count >= self.total_strokes
+
+    def _reward(self, step: torch.Tensor, delta: torch.Tensor, made_action: torch.Tensor) -> torch.Tensor:
         """Eq. 4-6: similarity gain minus the slow-move penalty, then the classifier's Theta."""
-        slow = (made.abs() < self.slow_threshold).all(1, keepdim=True)
-        reward = delta * self._pixel_reward_scale - slow * self.step_penalty
+        reward = (delta * self._pixel_reward_scale - self._slow_penalty.index_select(0, made_action)).unsqueeze(1)
         if self.pixel_strokes < self.total_strokes:
             classifier_phase = step >= self.pixel_strokes
             if bool(classifier_phase.any()):
@@ -279,7 +305,7 @@ class SketchEnv(EnvBase):
             "step_count": state.step_count,
             "category": state.category,
             "reference_id": state.reference_index.unsqueeze(1),
-            "similarity": 1.0 - state.error / state.ink,
+            "similarity": state.similarity,
             **state.carried,
             **extra,
         }
@@ -287,8 +313,14 @@ class SketchEnv(EnvBase):
         return TensorDict._new_unsafe(source, batch_size=self.batch_size, device=self.device)
 
 
-class _EpisodeState:
-    """The batched episode tensors; a plain object, so updates skip ``nn.Module.__setattr__``."""
+class EpisodeState:
+    """The batched episode tensors, as the last :meth:`SketchEnv.reset` or :meth:`SketchEnv.advance` left them.
+
+    A plain object, so updates skip ``nn.Module.__setattr__``. Every update replaces a tensor rather than
+    writing into it, so a tensor read from here is never modified afterwards. Shapes as in the
+    observations of :class:`SketchEnv`; ``error`` int64 ``[B, 1]`` is ``sum((C-R)^2)`` and ``ink`` float32
+    ``[B, 1]`` is ``sum(R^2)`` (at least 1).
+    """
 
     __slots__ = (
         "reference_index",
@@ -302,6 +334,11 @@ class _EpisodeState:
         "ink",
         "carried",
     )
+
+    @property
+    def similarity(self) -> torch.Tensor:
+        """``1 - sum((C-R)^2) / sum(R^2)``, float32 ``[B, 1]``."""
+        return torch.rsub(self.error / self.ink, 1.0)
 
 
 def _num_envs(batch_size: int | Sequence[int]) -> int:
