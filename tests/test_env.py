@@ -276,3 +276,17 @@ def test_reset_can_pick_the_references():
     assert torch.equal(td["pen"], references["start"][chosen])
     with pytest.raises(IndexError, match="reference_index"):
         env.reset(TensorDict(reference_index=torch.tensor([0, 1, 9]), batch_size=[3]))
+
+
+def test_tensors_handed_out_are_never_modified():
+    """Replay buffers and rollouts keep the step outputs: later steps and resets must not write into them."""
+    env = SketchEnv(real_references(), 4, pixel_strokes=12, total_strokes=12, seed=0)
+    td = env.reset()
+    kept = [(td, td.clone())]
+    generator = torch.Generator().manual_seed(0)
+    for _ in range(30):  # two automatic resets
+        data, td = step(env, td, torch.randint(canvas.NUM_MOVES, 2 * canvas.NUM_MOVES, (4,), generator=generator))
+        kept.append((data, data.clone()))
+    assert not torch.equal(kept[5][0]["next", "canvas"], kept[6][0]["next", "canvas"]), "the pens drew"
+    for handed_out, snapshot in kept:  # (TorchRL itself adds "action" to the tensordict it is given)
+        assert (handed_out.select(*snapshot.keys(True, True)) == snapshot).all()
