@@ -16,11 +16,11 @@ import pytest
 import torch
 from gymnasium.utils.env_checker import check_env
 from gymnasium.vector import AutoresetMode
-from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 
 import torchrl_sketch
 from torchrl_sketch import GYM_ID, canvas
+from torchrl_sketch.config import compose_config
 from torchrl_sketch.data import PAPER_CATEGORIES, build_references, load_category
 from torchrl_sketch.envs import SketchEnv, SketchGymEnv, SketchVectorEnv, batched_env
 from torchrl_sketch.envs import render
@@ -301,10 +301,11 @@ def test_stable_baselines3_dqn_trains_and_evaluates(references):
     assert rewards[0] == pytest.approx(total, abs=1e-5)
 
 
-def test_episode_defaults_agree_with_the_configs():
+def test_episode_defaults_agree_with_the_configs(references):
     """The Hydra-free keyword defaults are the values ``conf/`` composes for the paper's environment."""
-    with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
-        cfg = compose(config_name="train")
+    cfg = compose_config("train")
+    with_theta = batched_env(1, references, theta=lambda canvas_packed, category: torch.zeros(len(category)))
+    assert with_theta.pixel_strokes == cfg.env.pixel_strokes and with_theta.total_strokes == cfg.env.total_strokes
     defaults = {name: p.default for name, p in inspect.signature(batched_env).parameters.items()}
     assert defaults["total_strokes"] == cfg.env.total_strokes
     assert defaults["similarity_scale"] == cfg.env.similarity_scale and defaults["step_penalty"] == cfg.env.step_penalty
