@@ -135,7 +135,7 @@ class SketchEnv(EnvBase):
         offsets, valid = canvas.stamp_table(patch)
         margin = int(offsets.abs().max())
         width = size + 2 * margin
-        nowhere = width * width  # first cell past the grid; pen cells (< size * width) stay past it
+        nowhere = width * width  # first cell past the grid; nowhere + any pen cell (< size * width) is in the table
         moves = torch.arange(patch * patch)
         delta = torch.stack([moves % patch - self.MAX_STEP, moves // patch - self.MAX_STEP], 1)
         stroke_cells = (offsets[..., 1] + margin) * width + offsets[..., 0] + margin
@@ -263,7 +263,7 @@ class SketchEnv(EnvBase):
         action = action.reshape(-1)
         target = state.pen + self._action_delta.index_select(0, action)
         new = target.clamp(0, self.canvas_size - 1)
-        made_action = action + ((new - target) * self._action_weights).sum(1)
+        made_action = action + ((new - target) * self._action_weights).sum(1)  # the clamped move, same pen state
         pen_cell = (state.pen * self._pen_weights).sum(1, keepdim=True)
         cells = pen_cell + self._stroke_cells.index_select(0, made_action)
         byte, bit = self._cell_byte.take(cells), self._cell_bit.take(cells)
