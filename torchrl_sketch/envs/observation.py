@@ -45,8 +45,8 @@ def expand_observation(
     Every plane but the distance map is exactly 0/1, so ``dtype=torch.bfloat16`` (the network's
     autocast type) loses nothing there and halves the memory traffic.
     """
-    generated = canvas.unpack_canvas(td.get("canvas"), canvas_size).to(dtype)
-    reference = canvas.unpack_canvas(td.get("reference"), canvas_size).to(dtype)
+    generated = canvas.unpack_canvas(td.get("canvas"), canvas_size, dtype)
+    reference = canvas.unpack_canvas(td.get("reference"), canvas_size, dtype)
     pen = td.get("pen")
     pen_down = td.get("pen_down").to(dtype)
     global_planes = [generated, reference, distance_map(pen, canvas_size).to(dtype), pen_down.unsqueeze(-1).expand_as(generated)]
