@@ -137,3 +137,25 @@ def test_same_seed_gives_the_same_agent(tmp_path):
     first, again, other = (trained_actor(tmp_path / name, seed) for name, seed in (("a", 0), ("b", 0), ("c", 1)))
     assert all(torch.equal(first[key], again[key]) for key in first)
     assert not all(torch.equal(first[key], other[key]) for key in first)
+
+
+def test_smoke_pipeline_with_dagger_and_every_dqfd_switch(tmp_path):
+    """The shipped recipe's pieces end to end at toy size: DAgger pre-training, calibration, margin, demonstrations."""
+    process = run_train(tmp_path, "pretrain.source=dagger", "pretrain.dagger.iterations=2",
+                        "pretrain.dagger.rollouts_per_iteration=4", "model.local_reference=true", "model.remaining_ink=true",
+                        "model.time_features=true", "dqn.n_steps=3", "dqn.margin.weight=10", "dqn.demonstrations.share=0.25",
+                        "dqn.demonstrations.episodes=4", "dqn.calibration.enabled=true", "dqn.warmup_frames=64",
+                        "stages.evaluate=false")
+    output, _ = process.communicate(timeout=600)
+    assert process.returncode == 0, output
+    assert sorted(p.name for p in (tmp_path / "dagger").iterdir()) == ["iteration_0.pt", "iteration_1.pt"]
+    scalars = tmp_path / "logs" / "dqn" / "scalars"
+    rms_before, rms_after = (float((scalars / "calibration" / f"rms_{when}.csv").read_text().split(",")[1])
+                             for when in ("before", "after"))
+    assert rms_after < rms_before
+    assert (scalars / "train" / "loss_margin.csv").read_text().strip()
+    state = load_checkpoint(tmp_path / "checkpoints" / "dqn_last.pt")
+    assert state["network"]["time_features"] and state["network"]["remaining_ink"]
+    assert state["updates"] == len(range(64, 257, 32)) * 4, "updates start at the batch that reaches the warm-up"
+    assert [row["strokes"] for row in state["history"]] == [0, 128, 256, 256]
+    assert (tmp_path / "learning_curve.png").stat().st_size > 10_000
