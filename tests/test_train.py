@@ -125,6 +125,9 @@ def test_killed_run_resumes_from_its_last_checkpoint_with_the_same_step_count(tm
     final = load_checkpoint(checkpoint)
     assert final["frames"] == 2048
     assert final["updates"] == 2048 // 32 * 4
+    info = json.loads((tmp_path / "run_info.json").read_text())
+    assert "resume=true" in info["command"] and len(info["earlier"]) == 1
+    assert "resume=true" not in info["earlier"][0]["command"], "the interrupted run's provenance is kept"
 
 
 def test_same_seed_gives_the_same_agent(tmp_path):

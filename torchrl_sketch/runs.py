@@ -69,8 +69,17 @@ def start_run(cfg, run_dir: Path) -> Path:
 
 
 def record_run(run_dir: Path, config: dict[str, Any], seed: int) -> dict[str, Any]:
-    """Write ``run_info.json`` (config, seed, versions, commit, command line) into ``run_dir``."""
+    """Write ``run_info.json`` (config, seed, versions, commit, command line) into ``run_dir``.
+
+    A run directory used again (``resume=true``) keeps what produced its earlier parts: the info
+    already there moves, newest first, into the ``"earlier"`` list of the new one.
+    """
     run_dir.mkdir(parents=True, exist_ok=True)
+    path = run_dir / "run_info.json"
+    earlier = []
+    if path.is_file():
+        previous = json.loads(path.read_text())
+        earlier = [{key: value for key, value in previous.items() if key != "earlier"}, *previous.get("earlier", [])]
     info = {
         "seed": seed,
         "command": sys.argv,
@@ -78,8 +87,9 @@ def record_run(run_dir: Path, config: dict[str, Any], seed: int) -> dict[str, An
         "git": git_commit(),
         "torch_threads": torch.get_num_threads(),
         "config": config,
+        "earlier": earlier,
     }
-    write_json_atomic(run_dir / "run_info.json", info)
+    write_json_atomic(path, info)
     return info
 
 
