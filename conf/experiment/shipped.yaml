@@ -49,5 +49,5 @@ dqn:
     enabled: true
   eval:
     interval: 20000
-optim:
-  lr: 1.0e-5
+# optim.lr stays Table 2's 1e-6: at 1e-5 the similarity of the greedy agent fell from 87% to 80% within
+# 80e3 strokes (TD re-ranks actions faster than the margin term can hold them).
