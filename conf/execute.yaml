@@ -1,19 +1,25 @@
 # TEO draws a sketch (Section 4.3 and 5 of the paper):
 #   python -m torchrl_sketch.execute [robot=sapien|kinematic] [sketch.category="wine bottle"] [sketch.index=0]
+#   python -m torchrl_sketch.execute sketch.file=my_drawing.svg    # or .png / .jpg line drawing, or .ndjson (entry sketch.index)
 #   python -m torchrl_sketch.execute waypoints=path/to/waypoints.json   # {"canvas_size": 84, "waypoints": [[x, y, pen_down], ...]}
-# Outputs go to the Hydra run directory (override with hydra.run.dir=DIR).
+# Types and ranges: torchrl_sketch/config.py (ExecuteRoot). Outputs go to the Hydra run directory
+# (override with hydra.run.dir=DIR).
 defaults:
+  - execute_schema
   - data: quickdraw
   - robot: sapien
   - _self_
 
 sketch:
   category: wine bottle   # a Quick, Draw! category under data.root
-  index: 0                # drawing index in the category file (file order)
-policy: agent             # waypoint source: agent = the greedy trained agent; expert = the reference's own strokes
+  index: 0                # drawing index in the category file (file order), or entry of an ndjson sketch.file
+  file: null              # the user's own sketch: .ndjson, .svg, .png, .jpg (relative to the working directory)
+policy: agent             # waypoint source: agent = the greedy trained agent; expert = the expert tracer's plan
 checkpoint: checkpoints/agent_dqn.pt   # the agent (relative to the repository root)
 max_moves: 150            # the agent's total_strokes (Table 2 / SketchEnv)
 waypoints: null           # a waypoints.json file replaces sketch + policy
+seed: 0                   # the environment's seed (the greedy agent itself is deterministic)
+device: cpu               # where the agent runs
 threads: 1                # torch.set_num_threads (small batched tensors: one thread is fastest)
 
 hydra:

@@ -381,6 +381,7 @@ def validate(cfg: DictConfig) -> DictConfig:
     categories = OmegaConf.select(cfg, "classifier.categories")
     if categories is not None and not (categories in ("paper", "all") or OmegaConf.is_list(categories)):
         errors.append(f"classifier.categories={categories!r}: expected 'paper', 'all' or a list of category names")
+    errors.extend(robot_errors(cfg))
     if errors:
         raise ConfigError("invalid config:\n  " + "\n  ".join(errors))
     return cfg
@@ -392,3 +393,179 @@ def _is_device(value) -> bool:
     except (RuntimeError, TypeError):
         return False
     return True
+
+
+# ===================================================================== robot execution (execute)
+# Schemas of conf/robot/*.yaml and conf/execute.yaml. The robot's own classes (Whiteboard, Gridmap,
+# IKConfig, SimConfig) have no defaults either: torchrl_sketch.execute builds them from the
+# validated node, so these YAML files are the only place their values live.
+class Policy(str, Enum):
+    """Where the robot's waypoints come from."""
+
+    agent = "agent"    # the greedy trained agent redrawing the reference
+    expert = "expert"  # the expert tracer's plan of the reference
+
+
+class RenderMode(str, Enum):
+    """Camera rendering: when a Vulkan device exists, always (fail without one), or never."""
+
+    auto = "auto"
+    on = "on"
+    off = "off"
+
+
+# "raise" is a Python keyword, hence the functional form; Hydra matches the member names.
+OnUnreachable = Enum("OnUnreachable", {"raise": "raise", "warn": "warn"}, type=str)
+OnUnreachable.__doc__ = "What IK does with a target it cannot reach: raise an error naming it, or warn."
+
+
+@dataclass
+class BoardConfig:
+    centre: list[float] = MISSING
+    normal: list[float] = MISSING
+    up: list[float] = MISSING
+    size: list[float] = MISSING
+    thickness: float = MISSING
+
+
+@dataclass
+class GridmapConfig:
+    cell_size: float = MISSING
+    pen_lift: float = MISSING
+
+
+@dataclass
+class IKSchema:
+    max_tilt_deg: float = MISSING
+    position_tolerance: float = MISSING
+    tilt_tolerance_deg: float = MISSING
+    iterations: int = MISSING
+    sweeps: int = MISSING
+    damping: float = MISSING
+    max_step_rad: float = MISSING
+    posture_gain: float = MISSING
+    smoothing_iterations: int = MISSING
+    tilt_weight: float = MISSING
+    seed_restarts: int = MISSING
+    seed: int = MISSING
+    on_unreachable: OnUnreachable = MISSING
+
+
+@dataclass
+class CameraView:
+    name: str = MISSING
+    eye: list[float] = MISSING
+    target: list[float] = MISSING
+    fov_deg: float = MISSING
+
+
+@dataclass
+class SimSchema:
+    timestep: float = MISSING
+    stiffness: float = MISSING
+    damping: float = MISSING
+    force_limit: float = MISSING
+    joint_speed_limit_deg: float = MISSING
+    draw_speed: float = MISSING
+    travel_speed: float = MISSING
+    settle_time: float = MISSING
+    ink_threshold: float = MISSING
+    image_size: int = MISSING
+    render: RenderMode = MISSING
+    camera_width: int = MISSING
+    camera_height: int = MISSING
+    camera_fps: float = MISSING
+    views: list[CameraView] = MISSING
+    ink_texture_size: int = MISSING
+
+
+@dataclass
+class RobotConfig:
+    name: str = MISSING
+    simulate: bool = MISSING
+    urdf: str = MISSING
+    board: BoardConfig = MISSING
+    gridmap: GridmapConfig = MISSING
+    ik: IKSchema = MISSING
+    sim: Optional[SimSchema] = MISSING  # null for robot=kinematic (no simulation)
+    ink_threshold: float = MISSING
+    image_size: int = MISSING
+
+
+@dataclass
+class SketchConfig:
+    category: str = MISSING
+    index: int = MISSING
+    file: Optional[str] = MISSING
+
+
+@dataclass
+class ExecuteRoot(RunConfig):
+    data: DataConfig = MISSING
+    robot: RobotConfig = MISSING
+    sketch: SketchConfig = MISSING
+    policy: Policy = MISSING
+    checkpoint: Optional[str] = MISSING
+    max_moves: int = MISSING
+    waypoints: Optional[str] = MISSING
+
+
+ConfigStore.instance().store(group="robot", name="schema", node=RobotConfig)
+ConfigStore.instance().store(name="execute_schema", node=ExecuteRoot)
+
+ROBOT_POSITIVE = (
+    "max_moves", "robot.board.thickness", "robot.gridmap.cell_size", "robot.gridmap.pen_lift",
+    "robot.ik.max_tilt_deg", "robot.ik.position_tolerance", "robot.ik.iterations",
+    "robot.ik.damping", "robot.ik.max_step_rad", "robot.ik.tilt_weight", "robot.ik.seed_restarts",
+    "robot.ink_threshold", "robot.image_size", "robot.sim.timestep", "robot.sim.stiffness", "robot.sim.force_limit",
+    "robot.sim.joint_speed_limit_deg", "robot.sim.draw_speed", "robot.sim.travel_speed", "robot.sim.ink_threshold",
+    "robot.sim.image_size", "robot.sim.camera_width", "robot.sim.camera_height", "robot.sim.camera_fps",
+    "robot.sim.ink_texture_size",
+)
+ROBOT_NON_NEGATIVE = (
+    "sketch.index", "robot.ik.tilt_tolerance_deg", "robot.ik.sweeps", "robot.ik.posture_gain",
+    "robot.ik.smoothing_iterations", "robot.sim.damping", "robot.sim.settle_time",
+)
+
+
+def _vector(length: int, nonzero: bool = False, positive: bool = False):
+    def ok(value) -> bool:
+        if not OmegaConf.is_list(value) and not isinstance(value, (list, tuple)) or len(value) != length:
+            return False
+        if positive and not all(v > 0 for v in value):
+            return False
+        return not nonzero or any(abs(v) > 1e-9 for v in value)
+
+    return ok
+
+
+def robot_errors(cfg: DictConfig) -> list[str]:
+    """Range checks of the robot group and the execute entry point (see :func:`validate`)."""
+    errors: list[str] = []
+    for key in ROBOT_POSITIVE:
+        _check(errors, cfg, key, _positive, "a number > 0")
+    for key in ROBOT_NON_NEGATIVE:
+        _check(errors, cfg, key, _non_negative, "a number >= 0")
+    _check(errors, cfg, "robot.board.centre", _vector(3), "3 numbers (x, y, z) in metres")
+    _check(errors, cfg, "robot.board.normal", _vector(3, nonzero=True), "a non-zero 3-vector")
+    _check(errors, cfg, "robot.board.up", _vector(3, nonzero=True), "a non-zero 3-vector")
+    _check(errors, cfg, "robot.board.size", _vector(2, positive=True), "2 numbers (width, height) > 0 in metres")
+    normal, up = OmegaConf.select(cfg, "robot.board.normal"), OmegaConf.select(cfg, "robot.board.up")
+    if normal is not None and up is not None and _vector(3, nonzero=True)(normal) and _vector(3, nonzero=True)(up):
+        import numpy as np
+
+        n, u = np.asarray(list(normal), float), np.asarray(list(up), float)
+        if np.linalg.norm(np.cross(n, u)) < 1e-6 * np.linalg.norm(n) * np.linalg.norm(u):
+            errors.append(f"robot.board.up={list(up)} is parallel to robot.board.normal={list(normal)}: "
+                          "expected a direction in the board's plane (canvas up)")
+    max_tilt = OmegaConf.select(cfg, "robot.ik.max_tilt_deg")
+    if max_tilt is not None and max_tilt >= 90:
+        errors.append(f"robot.ik.max_tilt_deg={max_tilt}: expected less than 90 degrees off the board normal")
+    for index, view in enumerate(OmegaConf.select(cfg, "robot.sim.views") or []):
+        where = f"robot.sim.views[{index}]"
+        for key, check, expected in (("eye", _vector(3), "3 numbers"), ("target", _vector(3), "3 numbers")):
+            if not check(view[key]):
+                errors.append(f"{where}.{key}={view[key]!r}: expected {expected} (root frame, metres)")
+        if not 0 < view.fov_deg < 180:
+            errors.append(f"{where}.fov_deg={view.fov_deg}: expected a vertical field of view in (0, 180) degrees")
+    return errors

@@ -1,10 +1,16 @@
-"""TEO draws a sketch: ``python -m torchrl_sketch.execute [robot=sapien|kinematic] [sketch.category=...]``.
+"""TEO draws a sketch: ``python -m torchrl_sketch.execute [robot=sapien|kinematic] [sketch.category=...] [sketch.file=PATH]``.
 
-Waypoints (from a policy on a reference sketch, or a ``waypoints.json``) -> robot cartesian gridmap
+Reference (a Quick, Draw! drawing, or the user's own ndjson / SVG / PNG / JPEG file) -> waypoints
+(the agent redrawing it, the expert's plan, or a ``waypoints.json``) -> robot cartesian gridmap
 (Eq. 7) -> batched IK on TEO's right arm -> SAPIEN execution (``robot=sapien``) or forward
 kinematics only (``robot=kinematic``). Everything lands in the Hydra run directory: the waypoint
-plot, the executed sketch (84 px and high resolution), camera frames and GIF, the joint trajectory,
-the strokes as SVG, the end-effector path as CSV and ``metrics.json``.
+plot, the executed sketch (84 px and high resolution), the camera video (MP4 and GIF) with a
+contact sheet of key frames, the joint trajectory, the strokes as SVG, the end-effector path as CSV
+and ``metrics.json`` (similarities, tracking error in mm, pen contact, penetration, joint speeds,
+collisions, timings).
+
+As a function (for a web service or a notebook): ``run(compose_config("execute", overrides), out_dir)``
+returns the metrics dict and writes the same files into ``out_dir``.
 """
 
 from __future__ import annotations
@@ -18,15 +24,18 @@ from pathlib import Path
 import hydra
 import numpy as np
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
+import torchrl_sketch.config  # noqa: F401  (registers the config schemas)
 from torchrl_sketch import canvas as cv
+from torchrl_sketch.config import to_container
 from torchrl_sketch.data import Drawing, build_references, drawing_to_canvas, load_category, rasterize
+from torchrl_sketch.data.images import read_sketch_file
 from torchrl_sketch.evaluation.figures import sketch_figure
-from torchrl_sketch.runs import REPO_ROOT, record_run
 from torchrl_sketch.robot.gridmap import Gridmap, Whiteboard, pen_path
 from torchrl_sketch.robot.kinematics import IKConfig, IKResult, TeoArm, solve_path
 from torchrl_sketch.robot.outputs import pen_down_strokes
+from torchrl_sketch.runs import REPO_ROOT, start_run
 
 log = logging.getLogger(__name__)
 
@@ -34,13 +43,13 @@ log = logging.getLogger(__name__)
 # ------------------------------------------------------------------------------ waypoint sources
 def agent_waypoints(drawing: Drawing, cfg: DictConfig) -> np.ndarray:
     """The greedy agent's pen positions while it redraws ``drawing`` for ``max_moves`` steps."""
-    from torchrl_sketch.envs import SketchEnv
-    from torchrl_sketch.envs import run_episodes
+    from torchrl_sketch.envs import SketchEnv, run_episodes
     from torchrl_sketch.models import load_agent
 
     references = build_references([drawing], [drawing.category], cv.CANVAS_SIZE)
-    env = SketchEnv(references, batch_size=1, pixel_strokes=cfg.max_moves, total_strokes=cfg.max_moves, seed=0)
-    return run_episodes(env, load_agent(resolve_path(cfg.checkpoint))).waypoints[0].numpy()
+    env = SketchEnv(references, batch_size=1, pixel_strokes=cfg.max_moves, total_strokes=cfg.max_moves, seed=cfg.seed,
+                    device=cfg.device)
+    return run_episodes(env, load_agent(resolve_path(cfg.checkpoint), cfg.device)).waypoints[0].numpy()
 
 
 def expert_waypoints(drawing: Drawing, cfg: DictConfig) -> np.ndarray:
@@ -53,7 +62,7 @@ POLICIES: dict[str, Callable[[Drawing, DictConfig], np.ndarray]] = {"agent": age
 
 
 def resolve_path(value: str | Path) -> Path:
-    """Relative paths in the config are relative to the repository root."""
+    """Relative paths of the project's own files (checkpoint, URDF) are relative to the repository root."""
     path = Path(value)
     return path if path.is_absolute() else REPO_ROOT / path
 
@@ -86,17 +95,24 @@ def commanded_canvas(waypoints: np.ndarray, canvas_size: int) -> np.ndarray:
     return cv.rasterize_strokes(pen_down_strokes(waypoints), canvas_size)
 
 
-# ---------------------------------------------------------------------------------- components
+# -------------------------------------------------------- components, built from the composed config
 def make_gridmap(robot_cfg: DictConfig, canvas_size: int = cv.CANVAS_SIZE) -> Gridmap:
-    board = robot_cfg.board
-    whiteboard = Whiteboard(
-        centre=tuple(board.centre), normal=tuple(board.normal), up=tuple(board.up), size=tuple(board.size), thickness=board.thickness
-    )
+    """The whiteboard and gridmap of ``robot.board`` / ``robot.gridmap``."""
+    board = to_container(robot_cfg.board)
+    whiteboard = Whiteboard(**{key: tuple(value) if isinstance(value, list) else value for key, value in board.items()})
     return Gridmap(whiteboard, cell_size=robot_cfg.gridmap.cell_size, pen_lift=robot_cfg.gridmap.pen_lift, canvas_size=canvas_size)
 
 
 def make_ik_config(robot_cfg: DictConfig) -> IKConfig:
-    return IKConfig(**OmegaConf.to_container(robot_cfg.ik, resolve=True))
+    return IKConfig(**to_container(robot_cfg.ik))
+
+
+def make_sim_config(robot_cfg: DictConfig):
+    from torchrl_sketch.robot.scene import SimConfig
+
+    if robot_cfg.sim is None:
+        raise ValueError(f"robot={robot_cfg.name} has no simulation settings (robot.sim is null); use robot=sapien")
+    return SimConfig(**to_container(robot_cfg.sim))
 
 
 def plan(waypoints: np.ndarray, gridmap: Gridmap, arm: TeoArm, ik: IKConfig) -> tuple[np.ndarray, np.ndarray, IKResult]:
@@ -123,7 +139,12 @@ def kinematic_ink(tips: np.ndarray, gridmap: Gridmap, threshold: float) -> list[
 
 
 def reference_drawing(cfg: DictConfig) -> tuple[Drawing, str]:
-    """The reference drawing and a label, from ``sketch.category`` / ``sketch.index``."""
+    """The reference drawing and a label: ``sketch.file`` if given, else ``sketch.category`` / ``sketch.index``."""
+    if cfg.sketch.file:
+        path = Path(cfg.sketch.file).expanduser()
+        drawing = read_sketch_file(path, cfg.sketch.index)
+        entry = f" #{cfg.sketch.index}" if path.suffix.lower() == ".ndjson" else ""
+        return drawing, f"{path.name}{entry} ({len(drawing.strokes)} strokes)"
     drawings = load_category(cfg.data.root, cfg.sketch.category, limit=cfg.sketch.index + 1)
     if len(drawings) <= cfg.sketch.index:
         raise ValueError(f"sketch.index={cfg.sketch.index} but {cfg.sketch.category!r} has only {len(drawings)} drawings")
@@ -132,32 +153,43 @@ def reference_drawing(cfg: DictConfig) -> tuple[Drawing, str]:
 
 
 # ------------------------------------------------------------------------------------- the run
-def run(cfg: DictConfig, out_dir: Path) -> dict:
-    """Plan, solve, execute and write every output of one sketch into ``out_dir``; returns the metrics."""
+def run(cfg: DictConfig, out_dir: str | Path) -> dict:
+    """Check the config, plan, solve, execute and write every output of one sketch into ``out_dir``.
+
+    The function entry of ``python -m torchrl_sketch.execute``: ``cfg`` is a composed ``execute``
+    config (``torchrl_sketch.config.compose_config("execute", overrides)``); returns the metrics that
+    ``out_dir/metrics.json`` holds.
+    """
     from torchrl_sketch.robot import outputs
 
-    torch.set_num_threads(cfg.threads)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = start_run(cfg, Path(out_dir))
+    gridmap = make_gridmap(cfg.robot, cv.CANVAS_SIZE)
+    sim_config = make_sim_config(cfg.robot) if cfg.robot.simulate else None
+    if sim_config is not None:
+        from torchrl_sketch.robot.scene import check_render_request
+
+        check_render_request(sim_config)
     if cfg.waypoints:
         size, waypoints = load_waypoints_json(cfg.waypoints)
-        reference, label = commanded_canvas(waypoints, size), Path(cfg.waypoints).name
+        reference, label, source = commanded_canvas(waypoints, size), Path(cfg.waypoints).name, "waypoints"
+        gridmap = make_gridmap(cfg.robot, size)
     else:
-        if cfg.policy not in POLICIES:
-            raise ValueError(f"unknown policy {cfg.policy!r}; available: {', '.join(POLICIES)}")
         drawing, label = reference_drawing(cfg)
-        size, reference = cv.CANVAS_SIZE, rasterize(drawing, cv.CANVAS_SIZE)
-        waypoints = POLICIES[cfg.policy](drawing, cfg)
+        size, reference, source = cv.CANVAS_SIZE, rasterize(drawing, cv.CANVAS_SIZE), cfg.policy.value
+        waypoints = POLICIES[source](drawing, cfg)
+    log.info("sketch: %s, waypoints from %s (%d moves)", label, source, len(waypoints) - 1)
     commanded = commanded_canvas(waypoints, size)
-    gridmap = make_gridmap(cfg.robot, size)
-    arm = TeoArm(REPO_ROOT / cfg.robot.urdf)
+    arm = TeoArm(resolve_path(cfg.robot.urdf))
     start = time.perf_counter()
     states, targets, ik = plan(waypoints, gridmap, arm, make_ik_config(cfg.robot))
     ik_seconds = time.perf_counter() - start
-    log.info("IK: %d targets in %.3f s, max error %.3f mm, max joint step %.2f deg", len(targets), ik_seconds, ik.max_position_error * 1e3, ik.max_joint_step_deg)
-    reached = arm.forward(ik.q)[:, :3, 3].numpy()
+    log.info("IK: %d targets in %.3f s, max error %.3f mm, max joint step %.2f deg", len(targets), ik_seconds,
+             ik.max_position_error * 1e3, ik.max_joint_step_deg)
+    reached = arm.forward(ik.q)[:, :3, 3].detach().numpy()
 
     metrics: dict = {
         "sketch": label,
+        "source": source,
         "robot": cfg.robot.name,
         "moves": int(len(waypoints) - 1),
         "path_points": int(len(targets)),
@@ -166,24 +198,34 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
         "ik_max_tilt_deg": float(ik.tilt_deg.max()),
         "ik_max_joint_step_deg": ik.max_joint_step_deg,
     }
-    if cfg.robot.simulate:
-        from torchrl_sketch.robot.scene import DrawingScene, SimConfig
+    if sim_config is not None:
+        from torchrl_sketch.robot.scene import DrawingScene
+        from torchrl_sketch.robot.tracking import execution_metrics
 
-        scene = DrawingScene(gridmap, SimConfig(**OmegaConf.to_container(cfg.robot.sim, resolve=True)), arm.urdf_path)
+        scene = DrawingScene(gridmap, sim_config, arm.urdf_path)
         log.info("SAPIEN: %s", scene.render_note)
         start = time.perf_counter()
-        execution = scene.execute(ik.q.numpy(), targets)
+        execution = scene.execute(ik.q.detach().numpy(), targets)
         metrics["sim_wall_seconds"] = time.perf_counter() - start
         metrics["sim_time_s"] = execution.duration
         metrics["rendered"] = execution.rendered
         metrics["render_note"] = execution.render_note
+        metrics.update(execution_metrics(execution, targets, scene.on_board(targets), gridmap, sim_config.ink_threshold,
+                                         sim_config.joint_speed_limit_deg))
         executed, image = execution.canvas, execution.image
         np.savez_compressed(
             out_dir / "execution.npz", times=execution.times, q_command=execution.q_command, q_actual=execution.q_actual,
-            tip=execution.tip, inking=execution.inking,
+            qvel=execution.qvel, tip=execution.tip, inking=execution.inking, segment=execution.segment,
         )
-        gif = outputs.save_frames(execution.frames, out_dir / "frames", cfg.robot.sim.camera_fps)
-        metrics["video"] = gif.name if gif else None
+        if execution.frames:
+            start = time.perf_counter()
+            videos = outputs.save_video(execution.frames, out_dir, sim_config.camera_fps)
+            metrics.update(videos)
+            metrics["frames"] = len(execution.frames)
+            metrics["frame_size"] = list(execution.frames[0].shape[1::-1])
+            metrics["render_seconds"] = execution.render_seconds
+            metrics["render_ms_per_frame"] = 1e3 * execution.render_seconds / len(execution.frames)
+            metrics["video_write_seconds"] = time.perf_counter() - start
     else:
         from torchrl_sketch.robot.scene import rasterize_ink, rasterize_ink_image
 
@@ -202,10 +244,10 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
 
     imageio.imwrite(out_dir / "executed_84.png", (255 * (1 - executed)).astype(np.uint8))
     imageio.imwrite(out_dir / f"executed_{image.shape[0]}.png", 255 - image)
-    sketch_figure(out_dir / "waypoints.png", reference, commanded, waypoints, f"{label}: {cfg.policy if not cfg.waypoints else 'waypoints'}")
+    sketch_figure(out_dir / "waypoints.png", reference, commanded, waypoints, f"{label}: {source}")
     outputs.write_svg(waypoints, out_dir / "strokes.svg", size, gridmap.cell_size)
     outputs.write_end_effector_csv(out_dir / "end_effector_path.csv", states, targets, reached, gridmap)
-    outputs.write_joint_csv(out_dir / "joint_trajectory.csv", ik.q.numpy(), arm.joint_names)
+    outputs.write_joint_csv(out_dir / "joint_trajectory.csv", ik.q.detach().numpy(), arm.joint_names)
     (out_dir / "waypoints.json").write_text(json.dumps({"canvas_size": size, "waypoints": waypoints.tolist()}))
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
     log.info("metrics: %s", json.dumps(metrics))
@@ -216,9 +258,7 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
 def main(cfg: DictConfig) -> dict:
     from hydra.core.hydra_config import HydraConfig
 
-    out_dir = Path(HydraConfig.get().runtime.output_dir)
-    record_run(out_dir, OmegaConf.to_container(cfg, resolve=True), seed=0)
-    return run(cfg, out_dir)
+    return run(cfg, Path(HydraConfig.get().runtime.output_dir))
 
 
 if __name__ == "__main__":

@@ -1,4 +1,9 @@
 # TEO's right arm, IK only (no simulation): the executed sketch is the forward kinematics of the IK solution.
+# Types and ranges: torchrl_sketch/config.py (RobotConfig); these values are the only defaults.
+defaults:
+  - schema
+  - _self_
+
 name: kinematic
 simulate: false
 urdf: robots/teo/teo.urdf     # relative to the repository root
@@ -34,5 +39,6 @@ ik:
   seed: 0
   on_unreachable: raise     # raise | warn
 
+sim: null             # robot=sapien adds the simulation settings
 ink_threshold: 0.002  # m: tip height above the surface that still inks
 image_size: 512       # side of the high-resolution executed-sketch image

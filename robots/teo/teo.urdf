@@ -24,8 +24,10 @@
 -->
 <robot name="teo_right_arm_marker">
 
+  <!-- Colours of the gz-sim model (parts/*.sdf): light blue-grey arm, red torso, black pelvis. -->
   <material name="teo_grey"><color rgba="0.792157 0.819608 0.933333 1"/></material>
-  <material name="teo_dark"><color rgba="0.25 0.27 0.32 1"/></material>
+  <material name="teo_red"><color rgba="0.905882 0 0.172549 1"/></material>
+  <material name="teo_black"><color rgba="0.08 0.08 0.09 1"/></material>
   <material name="marker_body"><color rgba="0.95 0.95 0.95 1"/></material>
   <material name="marker_ink"><color rgba="0.05 0.05 0.6 1"/></material>
 
@@ -37,9 +39,9 @@
       <inertia ixx="0.02" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.03"/>
     </inertial>
     <visual>
-      <origin xyz="-0.0181 -0.0002 0.0676"/>
-      <geometry><box size="0.3122 0.4996 0.1352"/></geometry>
-      <material name="teo_dark"/>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><mesh filename="meshes/RootWaist_links.stl"/></geometry>
+      <material name="teo_black"/>
     </visual>
     <collision>
       <origin xyz="-0.0181 -0.0002 0.0676"/>
@@ -60,9 +62,14 @@
       <inertia ixx="0.25" ixy="0" ixz="0" iyy="0.2" iyz="0" izz="0.12"/>
     </inertial>
     <visual>
-      <origin xyz="0.03605 0 0.154"/>
-      <geometry><box size="0.1679 0.5258 0.398"/></geometry>
-      <material name="teo_dark"/>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><mesh filename="meshes/AxialWaist.stl"/></geometry>
+      <material name="teo_black"/>
+    </visual>
+    <visual>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><mesh filename="meshes/RootWaist.stl"/></geometry>
+      <material name="teo_red"/>
     </visual>
     <collision>
       <origin xyz="0.03605 0 0.154"/>
@@ -85,8 +92,8 @@
       <inertia ixx="0.004226791" ixy="0.0000844" ixz="-0.0000117" iyy="0.002127281" iyz="-0.000280493" izz="0.004093161"/>
     </inertial>
     <visual>
-      <origin xyz="-0.0028 0.02895 0.006"/>
-      <geometry><box size="0.07 0.1261 0.082"/></geometry>
+      <origin xyz="0 0.084 0" rpy="0 0 0"/>
+      <geometry><mesh filename="meshes/FrontalRightShoulder.stl"/></geometry>
       <material name="teo_grey"/>
     </visual>
     <collision>
@@ -110,8 +117,8 @@
       <inertia ixx="0.001610932" ixy="-0.000069" ixz="-0.000214886" iyy="0.002187776" iyz="-0.000069" izz="0.001173533"/>
     </inertial>
     <visual>
-      <origin xyz="-0.007 -0.0002 -0.02885"/>
-      <geometry><box size="0.078 0.0697 0.1279"/></geometry>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><mesh filename="meshes/SagittalRightShoulder.stl"/></geometry>
       <material name="teo_grey"/>
     </visual>
     <collision>
@@ -135,8 +142,8 @@
       <inertia ixx="0.006925108" ixy="0" ixz="0" iyy="0.006741634" iyz="-0.0000397" izz="0.000611796"/>
     </inertial>
     <visual>
-      <origin xyz="0 -0.0005 -0.222"/>
-      <geometry><cylinder radius="0.031" length="0.22"/></geometry>
+      <origin xyz="0 0 -0.329" rpy="0 0 0"/>
+      <geometry><mesh filename="meshes/AxialRightShoulder.stl"/></geometry>
       <material name="teo_grey"/>
     </visual>
     <collision>
@@ -160,8 +167,8 @@
       <inertia ixx="0.002590029" ixy="0" ixz="0" iyy="0.00262307" iyz="0" izz="0.000446024"/>
     </inertial>
     <visual>
-      <origin xyz="0 0.00025 -0.05"/>
-      <geometry><box size="0.069 0.0613 0.17"/></geometry>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><mesh filename="meshes/FrontalRightElbow.stl"/></geometry>
       <material name="teo_grey"/>
     </visual>
     <collision>
@@ -185,8 +192,8 @@
       <inertia ixx="0.000701463" ixy="-0.0000105" ixz="-0.0000109" iyy="0.000612806" iyz="0.0000115" izz="0.000326949"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0.02515"/>
-      <geometry><cylinder radius="0.026" length="0.0951"/></geometry>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><mesh filename="meshes/AxialRightWrist.stl"/></geometry>
       <material name="teo_grey"/>
     </visual>
     <collision>
@@ -212,13 +219,8 @@
       <inertia ixx="0.0087" ixy="0" ixz="0.0001" iyy="0.0085" iyz="0" izz="0.0019"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 -0.0725"/>
-      <geometry><box size="0.1432 0.09 0.195"/></geometry>
-      <material name="teo_grey"/>
-    </visual>
-    <visual>
-      <origin xyz="0 0 -0.2091"/>
-      <geometry><box size="0.07 0.06 0.0882"/></geometry>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><mesh filename="meshes/FrontalRightWristWithHand.stl"/></geometry>
       <material name="teo_grey"/>
     </visual>
     <collision>
@@ -270,6 +272,10 @@
       <geometry><cylinder radius="0.003" length="0.01"/></geometry>
       <material name="marker_ink"/>
     </visual>
+    <collision>
+      <origin xyz="0 0 0.03"/>
+      <geometry><cylinder radius="0.009" length="0.12"/></geometry>
+    </collision>
   </link>
 
   <joint name="MarkerTip" type="fixed">

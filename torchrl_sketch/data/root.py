@@ -7,11 +7,16 @@ folder filled by ``python -m torchrl_sketch.data.download``:
   ``../shared/data/quickdraw``;
 * ``<root>/<category>.ndjson``, the layout of the official download bucket.
 
+Without ``data.root``, ``$QUICKDRAW_ROOT`` or ``../shared/data/quickdraw`` next to the repository,
+the small sample shipped inside the package (:data:`SAMPLE_ROOT`: test-split drawings of the
+paper's 13 categories) is used, so a bare clone runs its demo. The log says which root was used.
+
 Loading only reads: nothing is ever written into the data root.
 """
 
 from __future__ import annotations
 
+import logging
 import os
 from pathlib import Path
 
@@ -20,6 +25,12 @@ from torchrl_sketch.data.formats import IterStats, iter_drawings
 
 ROOT_ENV_VAR = "QUICKDRAW_ROOT"
 REPO_ROOT = Path(__file__).resolve().parents[2]
+SHARED_ROOT = REPO_ROOT.parent / "shared" / "data" / "quickdraw"
+SAMPLE_ROOT = Path(__file__).resolve().parent / "sample"
+"""The packaged sample (``sample/README.md``: which drawings, licence)."""
+
+log = logging.getLogger(__name__)
+_announced: set[Path] = set()
 
 
 class UnknownCategoryError(LookupError):
@@ -27,25 +38,41 @@ class UnknownCategoryError(LookupError):
 
 
 def default_data_root() -> Path:
-    """``$QUICKDRAW_ROOT`` if set, else ``<repo root>/../shared/data/quickdraw``.
+    """``$QUICKDRAW_ROOT`` if set, else ``<repo root>/../shared/data/quickdraw`` if it exists, else the sample.
 
     Computed from this file's location, not from the working directory, so it holds wherever a
     script (or Hydra) runs.
     """
+    return _default_root()[0]
+
+
+def _default_root() -> tuple[Path, str]:
     from_env = os.environ.get(ROOT_ENV_VAR)
     if from_env:
-        return Path(from_env).expanduser().resolve()
-    return (REPO_ROOT.parent / "shared" / "data" / "quickdraw").resolve()
+        return Path(from_env).expanduser().resolve(), f"${ROOT_ENV_VAR}"
+    if SHARED_ROOT.is_dir():
+        return SHARED_ROOT.resolve(), "../shared/data/quickdraw next to the repository"
+    return SAMPLE_ROOT, (f"the sample shipped in the package (no data.root, no ${ROOT_ENV_VAR}, no "
+                         f"{SHARED_ROOT}; a few dozen test drawings per paper category)")
 
 
 def resolve_root(root: str | Path | None) -> Path:
-    """The data root to use: ``None`` (the config default) means :func:`default_data_root`."""
-    path = default_data_root() if root is None else Path(root).expanduser().resolve()
+    """The data root to use: ``None`` (the config default) means :func:`default_data_root`.
+
+    Logs the root (and why it was chosen) the first time it is used in a process.
+    """
+    if root is None:
+        path, reason = _default_root()
+    else:
+        path, reason = Path(root).expanduser().resolve(), "data.root"
     if not path.is_dir():
         raise FileNotFoundError(
-            f"Quick, Draw! data root {path} does not exist; set data.root or ${ROOT_ENV_VAR}, or fetch "
+            f"Quick, Draw! data root {path} ({reason}) does not exist; set data.root or ${ROOT_ENV_VAR}, or fetch "
             "categories with `python -m torchrl_sketch.data.download --categories ... --root DIR`"
         )
+    if path not in _announced:
+        _announced.add(path)
+        log.info("Quick, Draw! data root: %s (%s)", path, reason)
     return path
 
 

@@ -15,11 +15,9 @@ the robot (-X). In general ``right = normalize(up x normal)`` and ``down = right
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
-
-from torchrl_sketch.canvas import CANVAS_SIZE
 
 
 def _unit(vector, name: str) -> np.ndarray:
@@ -36,14 +34,15 @@ class Whiteboard:
 
     ``centre`` is the centre of the drawing area on the drawn surface; ``normal`` points out of the
     drawn face (towards the robot); ``up`` fixes the board's roll (canvas up); ``size`` (width,
-    height) and ``thickness`` are the physical board in metres.
+    height) and ``thickness`` are the physical board in metres. The values are ``robot.board`` of
+    ``conf/robot/kinematic.yaml``.
     """
 
-    centre: tuple[float, float, float] = (0.55, -0.40, 0.305)
-    normal: tuple[float, float, float] = (-1.0, 0.0, 0.0)
-    up: tuple[float, float, float] = (0.0, 0.0, 1.0)
-    size: tuple[float, float] = (0.60, 0.45)
-    thickness: float = 0.02
+    centre: tuple[float, float, float]
+    normal: tuple[float, float, float]
+    up: tuple[float, float, float]
+    size: tuple[float, float]
+    thickness: float
 
     def axes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Unit vectors ``(right, down, normal)`` of the drawn face, as seen by a viewer facing it."""
@@ -60,13 +59,13 @@ class Gridmap:
     """Eq. 7 on a whiteboard: ``cell_size`` is l1 (m per canvas pixel), ``pen_lift`` is l2 (m).
 
     The canvas centre ``((M - 1) / 2, (M - 1) / 2)`` maps to ``board.centre``; the drawing area is
-    ``M * cell_size`` square.
+    ``M * cell_size`` square. The values are ``robot.gridmap`` of ``conf/robot/kinematic.yaml``.
     """
 
-    board: Whiteboard = field(default_factory=Whiteboard)
-    cell_size: float = 0.003
-    pen_lift: float = 0.02
-    canvas_size: int = CANVAS_SIZE
+    board: Whiteboard
+    cell_size: float
+    pen_lift: float
+    canvas_size: int
 
     def __post_init__(self):
         if self.cell_size <= 0 or self.pen_lift <= 0:
@@ -125,3 +124,4 @@ def pen_path(waypoints: np.ndarray) -> np.ndarray:
             rows.append((rows[-1][0], rows[-1][1], int(pen_down)))
         rows.append((int(x), int(y), int(pen_down)))
     return np.asarray(rows, dtype=np.int64)
+

@@ -64,26 +64,36 @@ class TeoArm:
 
     def jacobian(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Geometric Jacobian ``[B, 6, 6]`` (linear rows first, root frame) and end-link poses ``[B, 4, 4]``."""
-        return self.chain.jacobian_tensor(q, True)
+        return self.chain.jacobian(q, ret_eef_pose=True)
 
 
 @dataclass(frozen=True)
 class IKConfig:
-    """Settings of :func:`solve_path` (defaults are ``conf/robot/kinematic.yaml``'s ``ik`` group)."""
+    """Settings of :func:`solve_path`; the values are ``robot.ik`` of ``conf/robot/kinematic.yaml``.
 
-    max_tilt_deg: float = 20.0  # marker axis may lean this far from the board normal, free inside the cone
-    position_tolerance: float = 1e-3  # metres; a target missed by more is unreachable
-    tilt_tolerance_deg: float = 0.5  # allowed excess over max_tilt_deg
-    iterations: int = 40  # LM iterations per sweep
-    sweeps: int = 4  # restarts of unconverged targets from their converged neighbour
-    damping: float = 1e-2  # LM damping lambda (metres); keeps steps small near singularities
-    max_step_rad: float = 0.3  # per-iteration joint step cap
-    tilt_weight: float = 0.3  # metres per radian of cone violation in the least-squares residual
-    posture_gain: float = 0.5  # null-space pull towards the seed / the path neighbours, per iteration
-    smoothing_iterations: int = 20  # final passes that even out joint steps along the path
-    seed_restarts: int = 16  # random starts for the first target
-    seed: int = 0  # generator seed of those starts (reproducible solutions)
-    on_unreachable: str = "raise"  # "raise" (UnreachableWaypointsError) or "warn"
+    ``max_tilt_deg``: the marker axis may lean this far from the board normal, free inside the cone;
+    ``position_tolerance`` (m) and ``tilt_tolerance_deg``: a target missed by more is unreachable;
+    ``iterations`` LM iterations per sweep, ``sweeps`` restarts of unconverged targets from their
+    converged neighbour; ``damping`` the LM lambda (m); ``max_step_rad`` the per-iteration joint step
+    cap; ``tilt_weight`` metres per radian of cone violation in the residual; ``posture_gain`` the
+    null-space pull towards the seed / path neighbours; ``smoothing_iterations`` final passes that
+    even out joint steps; ``seed_restarts`` random starts for the first target, drawn with ``seed``;
+    ``on_unreachable``: ``"raise"`` (:class:`UnreachableWaypointsError`) or ``"warn"``.
+    """
+
+    max_tilt_deg: float
+    position_tolerance: float
+    tilt_tolerance_deg: float
+    iterations: int
+    sweeps: int
+    damping: float
+    max_step_rad: float
+    tilt_weight: float
+    posture_gain: float
+    smoothing_iterations: int
+    seed_restarts: int
+    seed: int
+    on_unreachable: str
 
 
 @dataclass
@@ -207,7 +217,7 @@ def solve_path(
     arm: TeoArm,
     targets: torch.Tensor,
     approach: torch.Tensor,
-    config: IKConfig = IKConfig(),
+    config: IKConfig,
     seed_q: torch.Tensor | None = None,
 ) -> IKResult:
     """Joint angles that put the marker tip on every target of a path, all targets in one batch.

@@ -1,4 +1,4 @@
-"""Files a robot execution leaves behind: SVG strokes, CSV paths, joint trajectories, video."""
+"""Files a robot execution leaves behind: SVG strokes, CSV paths, joint trajectories, video and contact sheet."""
 
 from __future__ import annotations
 
@@ -54,15 +54,49 @@ def write_joint_csv(path: Path, q: np.ndarray, joint_names: list[str]) -> None:
     np.savetxt(path, rows, delimiter=",", header="index," + ",".join(f"{n}_deg" for n in joint_names), comments="", fmt=["%d"] + ["%.4f"] * q.shape[1])
 
 
-def save_frames(frames: list[np.ndarray], folder: Path, fps: float) -> Path | None:
-    """Camera frames as numbered PNGs plus an animated GIF; returns the GIF path (None without frames)."""
+CONTACT_SHEET_FRAMES = 8
+GIF_SCALE = 0.5  # the GIF is a light preview; the MP4 has the full resolution
+
+
+def key_frame_indices(count: int, keys: int = CONTACT_SHEET_FRAMES) -> list[int]:
+    """``keys`` frame indices spread evenly from the first to the last (the finished drawing)."""
+    return sorted({int(round(i)) for i in np.linspace(0, count - 1, min(keys, count))})
+
+
+def save_video(frames: list[np.ndarray], out_dir: Path, fps: float) -> dict[str, str]:
+    """``execution.mp4`` (H.264), ``execution.gif`` (half size), ``contact_sheet.png`` and ``frames/key_*.png``.
+
+    Returns the written file names by kind (for ``metrics.json``).
+    """
+    import cv2
     import imageio.v2 as imageio
 
-    if not frames:
-        return None
-    folder.mkdir(parents=True, exist_ok=True)
-    for k, frame in enumerate(frames):
-        imageio.imwrite(folder / f"frame_{k:04d}.png", frame)
-    gif = folder.parent / "execution.gif"
-    imageio.mimsave(gif, frames, duration=1.0 / fps, loop=0)
-    return gif
+    out_dir = Path(out_dir)
+    height, width = frames[0].shape[:2]
+    with imageio.get_writer(out_dir / "execution.mp4", fps=fps, codec="libx264", quality=8, pixelformat="yuv420p",
+                            macro_block_size=16, ffmpeg_log_level="error") as writer:
+        for frame in frames:
+            writer.append_data(frame)
+    small = [cv2.resize(frame, (int(width * GIF_SCALE), int(height * GIF_SCALE)), interpolation=cv2.INTER_AREA) for frame in frames]
+    imageio.mimsave(out_dir / "execution.gif", small, duration=1.0 / fps, loop=0)
+    keys = key_frame_indices(len(frames))
+    (out_dir / "frames").mkdir(exist_ok=True)
+    for index in keys:
+        imageio.imwrite(out_dir / "frames" / f"key_{index:04d}.png", frames[index])
+    imageio.imwrite(out_dir / "contact_sheet.png", contact_sheet([frames[i] for i in keys], [i / fps for i in keys]))
+    return {"video": "execution.mp4", "gif": "execution.gif", "contact_sheet": "contact_sheet.png"}
+
+
+def contact_sheet(frames: list[np.ndarray], times: list[float], columns: int = 2) -> np.ndarray:
+    """Key frames in a grid, each stamped with its simulated time."""
+    import cv2
+
+    height, width = frames[0].shape[:2]
+    rows = -(-len(frames) // columns)
+    sheet = np.full((rows * height, columns * width, 3), 255, np.uint8)
+    for k, (frame, seconds) in enumerate(zip(frames, times)):
+        tile = frame.copy()
+        cv2.putText(tile, f"t = {seconds:.1f} s", (width - 150, 28), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (20, 20, 20), 2, cv2.LINE_AA)
+        row, column = divmod(k, columns)
+        sheet[row * height:(row + 1) * height, column * width:(column + 1) * width] = tile
+    return sheet

@@ -1,64 +1,127 @@
-"""TEO drawing on a whiteboard in SAPIEN 3: joint-space trajectory following, ink and camera frames.
+"""TEO draws on a whiteboard in SAPIEN 3: PD joint tracking, ink, collision reports and camera views.
 
-Task description: TEO (fixed base, right arm from ``robots/teo/teo.urdf``) follows an IK joint
-trajectory with its PD joint drives; the commanded joint path is linearly interpolated between
-waypoints at no more than TEO's joint speed limit (50 deg/s). Gravity and Coriolis forces are
-compensated (``compute_passive_force``), as the real arm's controller does.
+The articulated robot (``robots/teo/teo.urdf``: TEO's meshes as visuals, primitive collision shapes)
+follows an IK joint trajectory with its PD joint drives; the commanded joint path is linearly
+interpolated between path points at no more than TEO's joint speed limit and the Cartesian speed
+caps (``draw_speed`` on the board, ``travel_speed`` in the air), with the matching velocity as the
+drives' feed-forward. Gravity and Coriolis forces are compensated (``compute_passive_force``), as the
+real arm's controller does.
 
-Ink: the marker has no collision shape (a felt tip is compliant); wherever the marker tip is within
+Ink: the felt tip (the marker's last 10 mm) has no collision shape; wherever the tip is within
 ``ink_threshold`` of the board's drawn surface (or past it) inside the drawing area, the board is
-marked. Ink is recorded in board coordinates and mapped back through the gridmap, so it is
-independent of the renderer and a perfect execution reproduces the commanded canvas.
+marked. Ink is recorded in board coordinates and mapped back through the gridmap, so it does not
+depend on the renderer and a perfect execution reproduces the commanded canvas.
 
-Rendering: only when a Vulkan device exists (``sapien.render.RenderSystem()`` succeeds). Without
-one the scene is physics only and the run still executes and records ink.
+Collisions: the arm's links and the marker body collide with the trunk and the board (links of the
+arm do not collide with each other: neighbours overlap at the joints by construction). PhysX reports
+every pair closer than the obstacles' contact offset, so each step yields the clearance of every arm
+link near the trunk or the board, and a touch (separation <= 0) is a collision.
+
+Rendering: only with a Vulkan device (``sapien.render.RenderSystem()`` succeeds). Without one the
+robot is loaded without its visuals (SAPIEN's URDF loader creates render materials while parsing
+them), and the run still simulates, inks and checks collisions. Two cameras (``sim.views``) film the
+run; the ink appears on the board as a texture that follows the tip.
 """
 
 from __future__ import annotations
 
 import functools
 import math
+import tempfile
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import cv2
 import numpy as np
 
 from torchrl_sketch import canvas as cv
 from torchrl_sketch.robot.gridmap import Gridmap
-from torchrl_sketch.robot.kinematics import JOINT_SPEED_LIMIT, TEO_URDF, TIP_LINK
+from torchrl_sketch.robot.kinematics import TIP_LINK
+
+TRUNK_LINKS = ("RootWaist", "FrontalTrunk")
+BOARD_NAME = "whiteboard"
+OBSTACLE_CONTACT_OFFSET = 0.05  # m: arm links closer than this to the trunk or the board report a clearance
+INSTALL_VULKAN_HINT = (
+    "install a Vulkan device: on a CPU-only Debian/Ubuntu machine `sudo bash ../shared/scripts/install-cpu-vulkan` "
+    "(Mesa lavapipe), then `export VK_ICD_FILENAMES=/usr/share/vulkan/icd.d/lvp_icd.json`"
+)
+INK_COLOUR = (20, 30, 150)  # RGB of the marker's ink on the board texture
+BOARD_COLOUR = (245, 245, 242)  # RGB of the whiteboard (and of the ink texture's background)
+
+
+@dataclass(frozen=True)
+class CameraView:
+    """A camera at ``eye`` looking at ``target`` (root frame, metres), vertical field of view in degrees."""
+
+    name: str
+    eye: tuple[float, float, float]
+    target: tuple[float, float, float]
+    fov_deg: float
 
 
 @dataclass(frozen=True)
 class SimConfig:
-    """Simulation settings (``conf/robot/sapien.yaml``'s ``sim`` group)."""
+    """Simulation settings; the values are ``robot.sim`` of ``conf/robot/sapien.yaml`` (units there)."""
 
-    timestep: float = 1.0 / 500.0  # s
-    stiffness: float = 4000.0  # N m / rad, joint PD drive
-    damping: float = 200.0  # N m s / rad
-    force_limit: float = 300.0  # N m
-    joint_speed_limit_deg: float = math.degrees(JOINT_SPEED_LIMIT)  # interpolation speed cap
-    draw_speed: float = 0.04  # m/s, marker-tip speed cap while drawing (keeps the PD tracking lag sub-mm)
-    travel_speed: float = 0.15  # m/s, tip speed cap for pen-up moves, lifts and touch-downs
-    settle_time: float = 0.3  # s held at the end of the trajectory
-    ink_threshold: float = 0.002  # m, tip height above the surface that still inks
-    image_size: int = 512  # side of the high-resolution executed-sketch image
-    render: str = "auto"  # "auto" (if a Vulkan device exists), "on" (required) or "off"
-    camera_width: int = 320
-    camera_height: int = 240
-    camera_fps: float = 10.0  # frames per simulated second
-    camera_eye: tuple[float, float, float] = (-0.35, -1.25, 0.75)  # root frame, behind the robot's right
+    timestep: float
+    stiffness: float
+    damping: float
+    force_limit: float
+    joint_speed_limit_deg: float
+    draw_speed: float
+    travel_speed: float
+    settle_time: float
+    ink_threshold: float
+    image_size: int
+    render: str
+    camera_width: int
+    camera_height: int
+    camera_fps: float
+    views: tuple[CameraView, ...]
+    ink_texture_size: int
+
+    def __post_init__(self):
+        if self.render not in ("auto", "on", "off"):
+            raise ValueError(f"sim.render must be 'auto', 'on' or 'off', got {self.render!r}")
+        object.__setattr__(self, "views", tuple(v if isinstance(v, CameraView) else CameraView(**v) for v in self.views))
 
 
 @functools.lru_cache(maxsize=1)
-def render_device_available() -> bool:
-    """Whether SAPIEN can create a Vulkan render system on this machine."""
+def render_device_error() -> str | None:
+    """``None`` if SAPIEN can create a Vulkan render system here, else SAPIEN's reason."""
     import sapien
 
     try:
         sapien.render.RenderSystem()
-    except Exception:  # noqa: BLE001 - SAPIEN raises RuntimeError or its own errors without a device
-        return False
-    return True
+    except Exception as error:  # noqa: BLE001 - SAPIEN raises RuntimeError (or its own errors) without a device
+        return str(error) or type(error).__name__
+    return None
+
+
+def render_device_available() -> bool:
+    return render_device_error() is None
+
+
+def check_render_request(config: SimConfig) -> None:
+    """``render=on`` without a Vulkan device: fail now, before any work, saying how to get one."""
+    if config.render == "on" and (error := render_device_error()):
+        raise RuntimeError(f"robot.sim.render=on but SAPIEN found no Vulkan device ({error}); "
+                           f"{INSTALL_VULKAN_HINT}, or use robot.sim.render=auto to run without camera output")
+
+
+@dataclass
+class Contact:
+    """The closest approach of one arm link to one obstacle during the run (``separation`` < 0: penetration)."""
+
+    link: str
+    obstacle: str
+    separation: float
+    time: float
+
+    @property
+    def collides(self) -> bool:
+        return self.separation <= 0.0
 
 
 @dataclass
@@ -66,9 +129,13 @@ class Execution:
     """What a simulated drawing produced.
 
     ``ink_strokes``: continuous canvas ``(x, y)`` polylines the tip drew; ``canvas``: uint8
-    ``[M, M]`` binary executed sketch; ``image``: uint8 ``[S, S]`` high-resolution one (255 = ink);
-    ``times`` / ``q_command`` / ``q_actual`` / ``tip`` (root-frame positions) sampled every step;
-    ``frames``: RGB camera frames (empty when not rendered); ``rendered`` and ``render_note``.
+    ``[M, M]`` binary executed sketch; ``image``: uint8 ``[S, S]`` high-resolution one (255 = ink).
+    Sampled every physics step: ``times``, ``q_command`` / ``q_actual`` / ``qvel`` (rad, rad/s),
+    ``tip`` (root-frame marker-tip positions), ``inking``, ``segment`` (index of the path segment
+    being followed: the trajectory from path point ``k`` to ``k + 1``; ``len(path) - 1`` while holding
+    at the end). ``contacts``: each arm link's closest approach to the trunk and the board when it
+    came within the obstacles' contact offset. ``frames``: RGB frames, the camera views side by side
+    (empty when not rendered); ``rendered``, ``render_note`` and ``render_seconds``.
     """
 
     ink_strokes: list[np.ndarray]
@@ -77,11 +144,15 @@ class Execution:
     times: np.ndarray
     q_command: np.ndarray
     q_actual: np.ndarray
+    qvel: np.ndarray
     tip: np.ndarray
     inking: np.ndarray
+    segment: np.ndarray
+    contacts: list[Contact] = field(default_factory=list)
     frames: list[np.ndarray] = field(default_factory=list)
     rendered: bool = False
     render_note: str = ""
+    render_seconds: float = 0.0
 
     @property
     def duration(self) -> float:
@@ -90,30 +161,34 @@ class Execution:
 
 def interpolate_trajectory(
     q: np.ndarray, timestep: float, speed_limit: float, min_durations: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Per-step joint targets and velocities through every row of ``q``.
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-step joint targets, velocities and segment indices through every row of ``q``.
 
     Each segment takes at least the time the fastest-moving joint needs at ``speed_limit`` rad/s, and
-    at least ``min_durations[k]`` seconds (Cartesian speed caps).
+    at least ``min_durations[k]`` seconds (Cartesian speed caps). Row 0 of the output is ``q[0]``
+    (segment 0).
     """
     q = np.asarray(q, dtype=np.float64)
     if min_durations is None:
         min_durations = np.zeros(len(q) - 1)
-    targets, velocities = [q[:1]], [np.zeros((1, q.shape[1]))]
-    for start, end, min_duration in zip(q[:-1], q[1:], min_durations):
+    targets, velocities, segments = [q[:1]], [np.zeros((1, q.shape[1]))], [np.zeros(1, np.int64)]
+    for k, (start, end, min_duration) in enumerate(zip(q[:-1], q[1:], min_durations)):
         duration = max(np.abs(end - start).max() / speed_limit, float(min_duration))
         steps = max(1, math.ceil(duration / timestep - 1e-9))
         fraction = np.arange(1, steps + 1)[:, None] / steps
         targets.append(start + fraction * (end - start))
         velocities.append(np.repeat(((end - start) / (steps * timestep))[None], steps, axis=0))
-    return np.concatenate(targets), np.concatenate(velocities)
+        segments.append(np.full(steps, k, np.int64))
+    return np.concatenate(targets), np.concatenate(velocities), np.concatenate(segments)
 
 
-def _look_at(eye, target) -> np.ndarray:
+def look_at(eye, target) -> np.ndarray:
     """SAPIEN camera pose (x forward, y left, z up) at ``eye`` looking at ``target``."""
     forward = np.asarray(target, float) - np.asarray(eye, float)
     forward /= np.linalg.norm(forward)
     left = np.cross([0.0, 0.0, 1.0], forward)
+    if np.linalg.norm(left) < 1e-6:
+        raise ValueError(f"camera at {list(eye)} looks straight up or down at {list(target)}; tilt it a little")
     left /= np.linalg.norm(left)
     matrix = np.eye(4)
     matrix[:3, :3] = np.stack([forward, left, np.cross(forward, left)], axis=1)
@@ -121,158 +196,264 @@ def _look_at(eye, target) -> np.ndarray:
     return matrix
 
 
-class DrawingScene:
-    """A SAPIEN scene with TEO, a floor, the whiteboard of ``gridmap`` and (if rendering) lights and a camera."""
+def urdf_without_visuals(urdf_path: Path, folder: Path) -> Path:
+    """A copy of the URDF in ``folder`` with no ``<visual>`` or ``<material>`` and absolute mesh paths.
 
-    def __init__(self, gridmap: Gridmap, config: SimConfig = SimConfig(), urdf_path=TEO_URDF):
+    SAPIEN's URDF loader creates render materials while it parses visuals, which needs a Vulkan
+    device; the collision and inertial data it keeps are all a physics-only scene uses.
+    """
+    tree = ET.parse(urdf_path)
+    root = tree.getroot()
+    for parent in root.iter():
+        for child in list(parent):
+            if child.tag in ("visual", "material"):
+                parent.remove(child)
+    for mesh in root.iter("mesh"):
+        filename = Path(mesh.get("filename", ""))
+        if not filename.is_absolute():
+            mesh.set("filename", str((urdf_path.parent / filename).resolve()))
+    target = folder / urdf_path.name
+    tree.write(target)
+    return target
+
+
+class DrawingScene:
+    """A SAPIEN scene with TEO, a floor, the whiteboard of ``gridmap`` and (if rendering) lights and cameras."""
+
+    def __init__(self, gridmap: Gridmap, config: SimConfig, urdf_path: str | Path):
         import sapien
 
-        if config.render not in ("auto", "on", "off"):
-            raise ValueError(f"sim.render must be 'auto', 'on' or 'off', got {config.render!r}")
         self.gridmap, self.config = gridmap, config
-        available = config.render != "off" and render_device_available()
-        if config.render == "on" and not available:
-            raise RuntimeError(
-                "sim.render=on but SAPIEN found no Vulkan device; install one (e.g. Mesa lavapipe) or use sim.render=auto"
-            )
-        self.rendered = available
-        if available:
+        check_render_request(config)
+        device_error = None if config.render == "off" else render_device_error()
+        self.rendered = config.render != "off" and device_error is None
+        if self.rendered:
             self.render_note = "rendered with SAPIEN's Vulkan renderer"
         elif config.render == "off":
-            self.render_note = "rendering disabled (sim.render=off)"
+            self.render_note = "rendering disabled (robot.sim.render=off): no camera output"
         else:
-            self.render_note = "no Vulkan device found: camera rendering skipped, ink recorded from the simulation"
-        systems = [sapien.physx.PhysxCpuSystem()] + ([sapien.render.RenderSystem()] if available else [])
+            self.render_note = (f"no Vulkan device ({device_error}): camera rendering skipped, physics, ink and "
+                                f"collision checks ran; to render, {INSTALL_VULKAN_HINT}")
+        systems = [sapien.physx.PhysxCpuSystem()] + ([sapien.render.RenderSystem()] if self.rendered else [])
         self.scene = sapien.Scene(systems)
         self.scene.timestep = config.timestep
         self._sapien = sapien
-        self._build_robot(urdf_path)
+        self._load_robot(Path(urdf_path))
         self._build_world()
-        self.camera = None
-        if available:
-            self.scene.set_ambient_light([0.45, 0.45, 0.45])
-            self.scene.add_directional_light([0.4, 0.6, -1.0], [0.9, 0.9, 0.9])
-            self.camera = self.scene.add_camera("board_camera", config.camera_width, config.camera_height, math.radians(55), 0.05, 10.0)
-            look_target = np.asarray(gridmap.board.centre) + np.array([-0.25, 0.0, 0.05])
-            self.camera.entity.set_pose(sapien.Pose(_look_at(config.camera_eye, look_target)))
+        self.cameras = []
+        if self.rendered:
+            self._build_ink_layer()
+            self._build_cameras()
 
-    def _build_robot(self, urdf_path) -> None:
+    # ------------------------------------------------------------------------------- building
+    def _load_robot(self, urdf_path: Path) -> None:
         loader = self.scene.create_urdf_loader()
         loader.fix_root_link = True
-        builders, _, _ = loader.parse(str(urdf_path))
+        with tempfile.TemporaryDirectory() as folder:
+            source = urdf_path if self.rendered else urdf_without_visuals(urdf_path, Path(folder))
+            builders, _, _ = loader.parse(str(source))
         for link in builders[0].link_builders:
-            link.collision_groups[2] |= 1  # no self-collision inside the robot (not modelled, see README)
-            if not self.rendered:
-                link.visual_records.clear()
+            # arm links ignore each other (bit 1), trunk links each other (bit 2): arm vs trunk is checked
+            link.collision_groups[2] |= 2 if link.name in TRUNK_LINKS else 1
         self.robot = builders[0].build(fix_root_link=True)
         self.joints = self.robot.get_active_joints()
         for joint in self.joints:
             joint.set_drive_property(self.config.stiffness, self.config.damping, self.config.force_limit)
         self.tip = self.robot.find_link_by_name(TIP_LINK)
+        for link in self.robot.get_links():
+            if link.name in TRUNK_LINKS:
+                for shape in link.get_collision_shapes():
+                    shape.set_contact_offset(OBSTACLE_CONTACT_OFFSET)
+
+    def _board_pose(self, offset: float) -> np.ndarray:
+        """Pose whose x axis runs into the board and y, z along canvas left and up, ``offset`` along the normal."""
+        right, down, normal = self.gridmap.board.axes()
+        pose = np.eye(4)
+        pose[:3, :3] = np.stack([-normal, -right, -down], axis=1)
+        pose[:3, 3] = np.asarray(self.gridmap.board.centre) + normal * offset
+        return pose
 
     def _build_world(self) -> None:
         sapien = self._sapien
         board = self.gridmap.board
-        right, down, normal = board.axes()
-        rotation = np.eye(4)
-        rotation[:3, :3] = np.stack([-normal, -right, -down], axis=1)  # box x along the thickness
-        rotation[:3, 3] = np.asarray(board.centre) - normal * board.thickness / 2
         half = [board.thickness / 2, board.size[0] / 2, board.size[1] / 2]
         builder = self.scene.create_actor_builder()
         builder.add_box_collision(half_size=half)
         if self.rendered:
-            builder.add_box_visual(half_size=half, material=[0.97, 0.97, 0.97, 1.0])
-        builder.set_initial_pose(sapien.Pose(rotation))
-        self.board = builder.build_static("whiteboard")
+            builder.add_box_visual(half_size=half, material=[*(np.asarray(BOARD_COLOUR) / 255.0), 1.0])
+        builder.set_initial_pose(sapien.Pose(self._board_pose(-board.thickness / 2)))
+        self.board = builder.build_static(BOARD_NAME)
+        for shape in self.board.find_component_by_type(sapien.physx.PhysxRigidStaticComponent).get_collision_shapes():
+            shape.set_contact_offset(OBSTACLE_CONTACT_OFFSET)
         floor = self.scene.create_actor_builder()
-        floor.add_plane_collision(sapien.Pose([0, 0, -0.845], [0.7071068, 0, -0.7071068, 0]))
+        floor_pose = sapien.Pose([0, 0, -0.845], [0.7071068, 0, -0.7071068, 0])
+        floor.add_plane_collision(floor_pose)
         if self.rendered:
-            floor.add_plane_visual(sapien.Pose([0, 0, -0.845], [0.7071068, 0, -0.7071068, 0]), [10, 10, 10], [0.55, 0.5, 0.45, 1])
+            floor.add_plane_visual(floor_pose, [10, 10, 10], [0.55, 0.5, 0.45, 1])
         floor.build_static("floor")
 
-    def _add_ink_dot(self, point: np.ndarray) -> None:
+    def _build_ink_layer(self) -> None:
+        """A textured square over the drawing area, 0.3 mm in front of the surface; the texture is the ink."""
         sapien = self._sapien
-        right, down, normal = self.gridmap.board.axes()
-        pose = np.eye(4)
-        pose[:3, :3] = np.stack([-normal, -right, -down], axis=1)
-        pose[:3, 3] = point + normal * 0.0005
-        builder = self.scene.create_actor_builder()
-        side = self.gridmap.cell_size / 2
-        builder.add_box_visual(half_size=[0.0005, side, side], material=[0.05, 0.08, 0.55, 1.0])
+        side = self.gridmap.drawing_size / 2
+        vertices = np.array([[0, -side, -side], [0, side, -side], [0, side, side], [0, -side, side]], np.float32)
+        # texture (u, v) = (column, row) of the drawing seen from the robot's side: canvas x, canvas y
+        uvs = np.array([[1, 1], [0, 1], [0, 0], [1, 0]], np.float32)
+        normals = np.repeat([[-1.0, 0.0, 0.0]], 4, axis=0).astype(np.float32)
+        triangles = np.array([[0, 2, 1], [0, 3, 2]], np.uint32)
+        size = self.config.ink_texture_size
+        self.ink_pixels = np.full((size, size, 4), 255, np.uint8)
+        self.ink_pixels[..., :3] = BOARD_COLOUR
+        self.ink_texture = sapien.render.RenderTexture2D(self.ink_pixels, "R8G8B8A8Unorm")
+        material = sapien.render.RenderMaterial(base_color=[1.0, 1.0, 1.0, 1.0], roughness=0.9)
+        material.base_color_texture = self.ink_texture
+        body = sapien.render.RenderBodyComponent()
+        body.attach(sapien.render.RenderShapeTriangleMesh(vertices, triangles, normals, uvs, material))
         entity = sapien.Entity()
-        entity.add_component(builder.build_render_component())
-        entity.set_pose(sapien.Pose(pose))
+        entity.add_component(body)
+        entity.set_pose(sapien.Pose(self._board_pose(0.0003)))
         self.scene.add_entity(entity)
+        self._ink_dirty = False
 
+    def _build_cameras(self) -> None:
+        sapien = self._sapien
+        self.scene.set_ambient_light([0.4, 0.4, 0.4])
+        self.scene.add_directional_light([0.5, 0.3, -1.0], [0.8, 0.8, 0.8], shadow=True)
+        self.scene.add_point_light([-0.2, 0.2, 0.9], [0.6, 0.6, 0.6])
+        for view in self.config.views:
+            camera = self.scene.add_camera(view.name, self.config.camera_width, self.config.camera_height,
+                                           math.radians(view.fov_deg), 0.02, 10.0)
+            camera.entity.set_pose(sapien.Pose(look_at(view.eye, view.target)))
+            self.cameras.append(camera)
+
+    # ------------------------------------------------------------------------------- running
     def segment_durations(self, tip_targets: np.ndarray) -> np.ndarray:
         """Least time per path segment from the tip speed caps: ``draw_speed`` on the board, else ``travel_speed``."""
-        tip_targets = np.asarray(tip_targets, dtype=np.float64)
-        _, height = self.gridmap.to_canvas(tip_targets)
-        on_board = height < self.config.ink_threshold
+        on_board = self.on_board(tip_targets)
         drawing = on_board[:-1] & on_board[1:]
-        length = np.linalg.norm(np.diff(tip_targets, axis=0), axis=1)
+        length = np.linalg.norm(np.diff(np.asarray(tip_targets, np.float64), axis=0), axis=1)
         return length / np.where(drawing, self.config.draw_speed, self.config.travel_speed)
 
-    def execute(self, q_path: np.ndarray, tip_targets: np.ndarray | None = None) -> Execution:
-        """Start at ``q_path[0]`` (pen lifted) and follow the path; returns ink, logs and frames.
+    def on_board(self, tip_targets: np.ndarray) -> np.ndarray:
+        """Which path points are on the drawn surface (pen down)."""
+        _, height = self.gridmap.to_canvas(tip_targets)
+        return height < self.config.ink_threshold
+
+    def _ink_texture_point(self, xy: np.ndarray) -> tuple[int, int]:
+        """Texture pixel (column, row) of a continuous canvas point; the texture spans the drawing area."""
+        scale = self.config.ink_texture_size / self.gridmap.canvas_size
+        column, row = (np.asarray(xy) + 0.5) * scale
+        return int(round(column * 16)), int(round(row * 16))  # 4 fractional bits for cv2's shift
+
+    def _draw_ink(self, previous_xy: np.ndarray | None, xy: np.ndarray) -> None:
+        width = max(1, int(round(self.config.ink_texture_size / self.gridmap.canvas_size)))
+        start = self._ink_texture_point(previous_xy if previous_xy is not None else xy)
+        cv2.line(self.ink_pixels, start, self._ink_texture_point(xy), (*INK_COLOUR, 255), width, cv2.LINE_AA, shift=4)
+        self._ink_dirty = True
+
+    def _capture(self) -> np.ndarray:
+        """One frame: every camera view side by side, each labelled with its name."""
+        if self._ink_dirty:
+            self.ink_texture.upload(self.ink_pixels)
+            self._ink_dirty = False
+        self.scene.update_render()
+        pictures = []
+        for camera in self.cameras:
+            camera.take_picture()
+            rgb = (np.clip(camera.get_picture("Color")[..., :3], 0, 1) * 255).astype(np.uint8)
+            cv2.putText(rgb, camera.name.replace("_", " "), (12, 28), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (20, 20, 20), 2, cv2.LINE_AA)
+            pictures.append(rgb)
+        return np.concatenate(pictures, axis=1)
+
+    def _record_contacts(self, closest: dict, time: float) -> None:
+        """Keep, per (arm link, obstacle), the smallest separation PhysX reports this step."""
+        for contact in self.scene.get_contacts():
+            names = [body.entity.name for body in contact.bodies]
+            obstacle = next((n for n in names if n in TRUNK_LINKS or n == BOARD_NAME), None)
+            link = next((n for n in names if n not in TRUNK_LINKS and n not in (BOARD_NAME, "floor")), None)
+            if obstacle is None or link is None or not contact.points:
+                continue
+            separation = min(point.separation for point in contact.points)
+            key = (link, "trunk" if obstacle in TRUNK_LINKS else "board")
+            if key not in closest or separation < closest[key].separation:
+                closest[key] = Contact(link, key[1], float(separation), time)
+
+    def _set_drive(self, target: np.ndarray, velocity: np.ndarray) -> None:
+        for joint, value, speed in zip(self.joints, target, velocity):
+            joint.set_drive_target(float(value))
+            joint.set_drive_velocity_target(float(speed))
+
+    def execute(self, q_path: np.ndarray, tip_targets: np.ndarray) -> Execution:
+        """Start at ``q_path[0]`` (pen lifted) and follow the path; returns ink, logs, contacts and frames.
 
         ``tip_targets`` (the gridmap targets the IK solved) set the Cartesian speed caps per segment.
         """
+        import time as clock
+
         config, gridmap = self.config, self.gridmap
         q_path = np.asarray(q_path, dtype=np.float64)
-        durations = None if tip_targets is None else self.segment_durations(tip_targets)
-        targets, velocities = interpolate_trajectory(q_path, config.timestep, math.radians(config.joint_speed_limit_deg), durations)
+        targets, velocities, segments = interpolate_trajectory(
+            q_path, config.timestep, math.radians(config.joint_speed_limit_deg), self.segment_durations(tip_targets)
+        )
         hold = int(round(config.settle_time / config.timestep))
         targets = np.concatenate([targets, np.repeat(targets[-1:], hold, axis=0)])
         velocities = np.concatenate([velocities, np.zeros((hold, q_path.shape[1]))])
+        segments = np.concatenate([segments, np.full(hold, len(q_path) - 1)])
         self.robot.set_qpos(q_path[0].astype(np.float32))
         self.robot.set_qvel(np.zeros(len(self.joints), np.float32))
+        self._set_drive(q_path[0], np.zeros(len(self.joints)))
         half_area = gridmap.canvas_size / 2 + 0.5
+        centre = (gridmap.canvas_size - 1) / 2
         frame_every = max(1, int(round(1.0 / (config.camera_fps * config.timestep))))
-        tips, actual, inking, frames, strokes, current = [], [], [], [], [], []
-        last_dot = None
+        tips, actual, speeds, inking, frames, strokes, current = [], [], [], [], [], [], []
+        closest: dict = {}
+        render_seconds = 0.0
         for step, (target, velocity) in enumerate(zip(targets, velocities)):
-            for joint, value, speed in zip(self.joints, target, velocity):
-                joint.set_drive_target(float(value))
-                joint.set_drive_velocity_target(float(speed))
+            self._set_drive(target, velocity)
             self.robot.set_qf(self.robot.compute_passive_force(gravity=True, coriolis_and_centrifugal=True))
             self.scene.step()
             tip = np.asarray(self.tip.entity_pose.p, dtype=np.float64)
             xy, height = gridmap.to_canvas(tip)
-            centre = (gridmap.canvas_size - 1) / 2
             inside = bool(np.all(np.abs(xy[0] - centre) <= half_area))
             touching = bool(height[0] < config.ink_threshold) and inside
             if touching:
+                if self.rendered:
+                    self._draw_ink(current[-1] if current else None, xy[0])
                 current.append(xy[0])
-                if self.rendered and (last_dot is None or np.linalg.norm(tip - last_dot) > gridmap.cell_size / 2):
-                    self._add_ink_dot(tip - height[0] * gridmap.board.axes()[2])
-                    last_dot = tip
             elif current:
                 strokes.append(np.asarray(current))
                 current = []
+            self._record_contacts(closest, (step + 1) * config.timestep)
             tips.append(tip)
             actual.append(np.asarray(self.robot.get_qpos(), dtype=np.float64))
+            speeds.append(np.asarray(self.robot.get_qvel(), dtype=np.float64))
             inking.append(touching)
-            if self.camera is not None and step % frame_every == 0:
-                self.scene.update_render()
-                self.camera.take_picture()
-                rgba = self.camera.get_picture("Color")
-                frames.append((np.clip(rgba[..., :3], 0, 1) * 255).astype(np.uint8))
+            if self.cameras and step % frame_every == 0:
+                start = clock.perf_counter()
+                frames.append(self._capture())
+                render_seconds += clock.perf_counter() - start
         if current:
             strokes.append(np.asarray(current))
-        times = np.arange(1, len(targets) + 1) * config.timestep
+        if self.cameras:
+            start = clock.perf_counter()
+            frames.append(self._capture())  # the finished drawing
+            render_seconds += clock.perf_counter() - start
         return Execution(
             ink_strokes=strokes,
             canvas=rasterize_ink(strokes, gridmap.canvas_size),
             image=rasterize_ink_image(strokes, gridmap.canvas_size, config.image_size),
-            times=times,
+            times=np.arange(1, len(targets) + 1) * config.timestep,
             q_command=targets,
             q_actual=np.asarray(actual),
+            qvel=np.asarray(speeds),
             tip=np.asarray(tips),
             inking=np.asarray(inking),
+            segment=segments,
+            contacts=sorted(closest.values(), key=lambda c: c.separation),
             frames=frames,
             rendered=self.rendered,
             render_note=self.render_note,
+            render_seconds=render_seconds,
         )
 
 
