@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import xml.etree.ElementTree as ET
@@ -11,7 +12,9 @@ import pytest
 import torch
 
 from torchrl_sketch import canvas as cv
-from torchrl_sketch.robot.gridmap import Gridmap, Whiteboard, pen_path
+from torchrl_sketch.config import compose_config
+from torchrl_sketch.execute import make_gridmap, make_ik_config
+from torchrl_sketch.robot.gridmap import Gridmap, pen_path
 from torchrl_sketch.robot.kinematics import (
     TCP_LINK,
     TEO_URDF,
@@ -31,14 +34,18 @@ def arm() -> TeoArm:
 
 
 @pytest.fixture(scope="module")
-def gridmap() -> Gridmap:
-    from hydra import compose, initialize_config_dir
+def robot_cfg():
+    return compose_config("execute", ["robot=kinematic"]).robot
 
-    from torchrl_sketch.execute import REPO_ROOT, make_gridmap
 
-    with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
-        cfg = compose(config_name="execute", overrides=["robot=kinematic"])
-    return make_gridmap(cfg.robot)
+@pytest.fixture(scope="module")
+def gridmap(robot_cfg) -> Gridmap:
+    return make_gridmap(robot_cfg)
+
+
+@pytest.fixture(scope="module")
+def ik_config(robot_cfg) -> IKConfig:
+    return make_ik_config(robot_cfg)
 
 
 # ------------------------------------------------------------------------------------------ URDF
@@ -119,17 +126,17 @@ def test_pen_path_touches_down_and_lifts_in_place():
     ]
 
 
-def test_board_up_parallel_to_normal_is_rejected():
+def test_board_up_parallel_to_normal_is_rejected(gridmap):
     with pytest.raises(ValueError, match="parallel"):
-        Whiteboard(normal=(0, 0, 1), up=(0, 0, 1)).axes()
+        dataclasses.replace(gridmap.board, normal=(0, 0, 1), up=(0, 0, 1)).axes()
 
 
 # --------------------------------------------------------------------------------------------- IK
-def test_ik_reaches_sampled_board_targets_within_1mm_and_limits(arm, gridmap):
+def test_ik_reaches_sampled_board_targets_within_1mm_and_limits(arm, gridmap, ik_config):
     rng = np.random.default_rng(0)
     rows = np.column_stack([rng.integers(0, 84, (40, 2)), rng.integers(0, 2, 40)])
     targets = torch.as_tensor(gridmap.targets(rows))
-    config = IKConfig()
+    config = ik_config
     result = solve_path(arm, targets, torch.as_tensor(gridmap.approach), config)
     reached = arm.forward(result.q)[:, :3, 3]
     assert (reached - targets).norm(dim=-1).max() < 1e-3
@@ -139,55 +146,51 @@ def test_ik_reaches_sampled_board_targets_within_1mm_and_limits(arm, gridmap):
     assert tilt.max() <= config.max_tilt_deg + config.tilt_tolerance_deg
 
 
-def test_ik_trajectory_of_a_real_sketch_has_no_joint_jumps(arm, gridmap):
+def test_ik_trajectory_of_a_real_sketch_has_no_joint_jumps(arm, gridmap, ik_config):
     from torchrl_sketch.data import default_data_root, load_category
 
     drawing = load_category(default_data_root(), "sun", limit=1)[0]
     states = pen_path(cv.trace_waypoints(cv.fit_to_canvas(drawing.strokes))[:151])
-    result = solve_path(arm, torch.as_tensor(gridmap.targets(states)), torch.as_tensor(gridmap.approach))
+    result = solve_path(arm, torch.as_tensor(gridmap.targets(states)), torch.as_tensor(gridmap.approach), ik_config)
     assert result.max_position_error < 1e-3
     assert result.max_joint_step_deg < 5.0
 
 
-def test_ik_is_reproducible(arm, gridmap):
+def test_ik_is_reproducible(arm, gridmap, ik_config):
     targets = torch.as_tensor(gridmap.targets(np.array([[10, 70, 1], [60, 20, 0]])))
-    first = solve_path(arm, targets, torch.as_tensor(gridmap.approach))
-    second = solve_path(arm, targets, torch.as_tensor(gridmap.approach))
+    first = solve_path(arm, targets, torch.as_tensor(gridmap.approach), ik_config)
+    second = solve_path(arm, targets, torch.as_tensor(gridmap.approach), ik_config)
     assert torch.equal(first.q, second.q)
 
 
-def test_unreachable_waypoint_raises_naming_index_and_distance(arm, gridmap):
+def test_unreachable_waypoint_raises_naming_index_and_distance(arm, gridmap, ik_config):
     rows = np.array([[40, 40, 1], [42, 40, 1], [44, 40, 1]])
     targets = torch.as_tensor(gridmap.targets(rows))
     targets[1, 0] += 0.5  # half a metre behind the board: out of TEO's reach
     with pytest.raises(UnreachableWaypointsError) as caught:
-        solve_path(arm, targets, torch.as_tensor(gridmap.approach))
+        solve_path(arm, targets, torch.as_tensor(gridmap.approach), ik_config)
     assert caught.value.indices == [1]
     assert caught.value.miss_mm[0] > 100
     assert "#1:" in str(caught.value) and "mm" in str(caught.value)
 
 
-def test_unreachable_waypoint_can_warn_instead(arm, gridmap):
+def test_unreachable_waypoint_can_warn_instead(arm, gridmap, ik_config):
     targets = torch.as_tensor(gridmap.targets(np.array([[40, 40, 1], [42, 40, 1]])))
     targets[0, 0] += 0.5
     with pytest.warns(UserWarning, match="#0"):
-        result = solve_path(arm, targets, torch.as_tensor(gridmap.approach), IKConfig(on_unreachable="warn"))
+        result = solve_path(arm, targets, torch.as_tensor(gridmap.approach), dataclasses.replace(ik_config, on_unreachable="warn"))
     assert result.reachable.tolist() == [False, True]
 
 
 # ------------------------------------------------------------------------------------ entry point
 def test_execute_kinematic_writes_outputs(tmp_path):
-    from hydra import compose, initialize_config_dir
-
-    from torchrl_sketch.execute import REPO_ROOT, run
+    from torchrl_sketch.execute import run
 
     waypoints = {"canvas_size": 84, "waypoints": [[20, 20, 0], [25, 20, 1], [30, 22, 1], [35, 25, 1], [35, 30, 0], [40, 30, 1]]}
     source = tmp_path / "waypoints.json"
     source.write_text(json.dumps(waypoints))
-    with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
-        cfg = compose(config_name="execute", overrides=["robot=kinematic", f"waypoints={source}"])
-    metrics = run(cfg, tmp_path / "run")
-    for name in ("waypoints.png", "executed_84.png", "executed_512.png", "strokes.svg", "end_effector_path.csv", "joint_trajectory.csv", "metrics.json"):
+    metrics = run(compose_config("execute", ["robot=kinematic", f"waypoints={source}"]), tmp_path / "run")
+    for name in ("run_info.json", "waypoints.png", "executed_84.png", "executed_512.png", "strokes.svg", "end_effector_path.csv", "joint_trajectory.csv", "metrics.json"):
         assert (tmp_path / "run" / name).is_file(), name
     assert metrics["similarity_to_commanded"] == pytest.approx(1.0)
     assert metrics["ik_max_error_m"] < 1e-3
@@ -202,9 +205,9 @@ def test_waypoints_json_outside_canvas_is_rejected(tmp_path):
         load_waypoints_json(path)
 
 
-def test_ik_solution_is_differentiable_in_the_targets(arm, gridmap):
+def test_ik_solution_is_differentiable_in_the_targets(arm, gridmap, ik_config):
     targets = torch.as_tensor(gridmap.targets(np.array([[40, 40, 1], [44, 40, 1], [48, 42, 1]]))).requires_grad_(True)
-    result = solve_path(arm, targets, torch.as_tensor(gridmap.approach))
+    result = solve_path(arm, targets, torch.as_tensor(gridmap.approach), ik_config)
     tip = arm.forward(result.q)[:, :3, 3]
     (gradient,) = torch.autograd.grad(tip[1, 2], targets)
     expected = torch.zeros_like(targets)
@@ -214,22 +217,19 @@ def test_ik_solution_is_differentiable_in_the_targets(arm, gridmap):
 
 def test_execute_draws_what_the_agent_drew(tmp_path):
     """policy=agent: the robot's commanded canvas is the agent's own final canvas in the environment."""
-    from hydra import compose, initialize_config_dir
-
     from torchrl_sketch.data import build_references, load_category
     from torchrl_sketch.envs import SketchEnv
     from torchrl_sketch.envs import run_episodes
-    from torchrl_sketch.execute import REPO_ROOT, commanded_canvas, run
+    from torchrl_sketch.execute import commanded_canvas, run
     from torchrl_sketch.models import load_agent, make_qvalue_actor
     from torchrl_sketch.runs import save_checkpoint
 
     torch.manual_seed(3)
     checkpoint = tmp_path / "agent.pt"
     save_checkpoint(checkpoint, {"actor": make_qvalue_actor().state_dict()})
-    with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
-        cfg = compose(config_name="execute", overrides=[
-            "robot=kinematic", "policy=agent", f"checkpoint={checkpoint}", "sketch.category=triangle", "max_moves=30",
-        ])
+    cfg = compose_config("execute", [
+        "robot=kinematic", "policy=agent", f"checkpoint={checkpoint}", "sketch.category=triangle", "max_moves=30",
+    ])
     metrics = run(cfg, tmp_path / "run")
     waypoints = np.asarray(json.loads((tmp_path / "run" / "waypoints.json").read_text())["waypoints"])
     assert metrics["moves"] == 30 and len(waypoints) == 31

@@ -74,7 +74,7 @@ def save_video(frames: list[np.ndarray], out_dir: Path, fps: float) -> dict[str,
     out_dir = Path(out_dir)
     height, width = frames[0].shape[:2]
     with imageio.get_writer(out_dir / "execution.mp4", fps=fps, codec="libx264", quality=8, pixelformat="yuv420p",
-                            macro_block_size=16, ffmpeg_log_level="error") as writer:
+                            macro_block_size=2, ffmpeg_log_level="error") as writer:
         for frame in frames:
             writer.append_data(frame)
     small = [cv2.resize(frame, (int(width * GIF_SCALE), int(height * GIF_SCALE)), interpolation=cv2.INTER_AREA) for frame in frames]
