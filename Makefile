@@ -2,7 +2,8 @@
 PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
-export VK_ICD_FILENAMES ?= /usr/share/vulkan/icd.d/lvp_icd.json
+# Camera frames need a Vulkan device (a GPU driver's, or Mesa lavapipe on a CPU: README); without one
+# the demo still simulates, inks and checks collisions, and says it skipped rendering.
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -13,8 +14,8 @@ $(VENV)/.installed: pyproject.toml
 
 venv: $(VENV)/.installed
 
-demo: venv  ## TEO draws a reference sketch with the shipped agent in SAPIEN
-	$(PY) -m torchrl_sketch.execute robot=sapien
+demo: venv  ## TEO draws a test sketch with the shipped agent in SAPIEN -> outputs/execute/<date>/<time>/
+	$(PY) -m torchrl_sketch.execute robot=sapien $(ARGS)
 
 smoke: venv  ## a two-minute end-to-end training run
 	$(PY) -m torchrl_sketch.train +experiment=smoke
