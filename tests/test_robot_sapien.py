@@ -23,7 +23,7 @@ SIM_OFF = dataclasses.replace(make_sim_config(ROBOT), render="off")
 
 
 def _plan(waypoints: np.ndarray, gridmap=GRIDMAP):
-    _, targets, result = plan(waypoints, gridmap, TeoArm(), make_ik_config(ROBOT))
+    _, targets, result = plan(waypoints, gridmap, TeoArm(), make_ik_config(ROBOT), ROBOT.gridmap.retreat)
     return result.q.numpy(), targets
 
 

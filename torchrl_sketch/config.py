@@ -432,6 +432,7 @@ class BoardConfig:
 class GridmapConfig:
     cell_size: float = MISSING
     pen_lift: float = MISSING
+    retreat: float = MISSING
 
 
 @dataclass
@@ -523,7 +524,7 @@ ROBOT_POSITIVE = (
     "robot.sim.ink_texture_size",
 )
 ROBOT_NON_NEGATIVE = (
-    "sketch.index", "robot.ik.tilt_tolerance_deg", "robot.ik.sweeps", "robot.ik.posture_gain",
+    "sketch.index", "robot.gridmap.retreat", "robot.ik.tilt_tolerance_deg", "robot.ik.sweeps", "robot.ik.posture_gain",
     "robot.ik.smoothing_iterations", "robot.sim.damping", "robot.sim.settle_time",
 )
 

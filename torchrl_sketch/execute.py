@@ -115,10 +115,20 @@ def make_sim_config(robot_cfg: DictConfig):
     return SimConfig(**to_container(robot_cfg.sim))
 
 
-def plan(waypoints: np.ndarray, gridmap: Gridmap, arm: TeoArm, ik: IKConfig) -> tuple[np.ndarray, np.ndarray, IKResult]:
-    """Marker path (rows ``(x, y, on_board)``), its root-frame targets and the IK solution of all of them."""
+def plan(waypoints: np.ndarray, gridmap: Gridmap, arm: TeoArm, ik: IKConfig, retreat: float
+         ) -> tuple[np.ndarray, np.ndarray, IKResult]:
+    """Marker path (rows ``(x, y, on_board)``), its root-frame targets and the IK solution of all of them.
+
+    After the last waypoint the marker lifts in place and backs off ``retreat`` metres along the
+    board normal (``robot.gridmap.retreat``), leaving the finished drawing in view.
+    """
     states = pen_path(waypoints)
+    if states[-1, 2]:
+        states = np.vstack([states, [states[-1, 0], states[-1, 1], 0]])
     targets = gridmap.targets(states)
+    if retreat > 0:
+        states = np.vstack([states, states[-1:]])
+        targets = np.vstack([targets, targets[-1] + retreat * gridmap.board.axes()[2]])
     result = solve_path(arm, torch.as_tensor(targets), torch.as_tensor(gridmap.approach), ik)
     return states, targets, result
 
@@ -181,7 +191,7 @@ def run(cfg: DictConfig, out_dir: str | Path) -> dict:
     commanded = commanded_canvas(waypoints, size)
     arm = TeoArm(resolve_path(cfg.robot.urdf))
     start = time.perf_counter()
-    states, targets, ik = plan(waypoints, gridmap, arm, make_ik_config(cfg.robot))
+    states, targets, ik = plan(waypoints, gridmap, arm, make_ik_config(cfg.robot), cfg.robot.gridmap.retreat)
     ik_seconds = time.perf_counter() - start
     log.info("IK: %d targets in %.3f s, max error %.3f mm, max joint step %.2f deg", len(targets), ik_seconds,
              ik.max_position_error * 1e3, ik.max_joint_step_deg)
