@@ -18,7 +18,6 @@ import time
 import numpy as np
 import pytorch_kinematics as pk
 import torch
-from hydra import compose, initialize_config_dir
 
 from torchrl_sketch import canvas as cv
 from torchrl_sketch.robot.gridmap import pen_path
@@ -36,11 +35,11 @@ def parser() -> argparse.ArgumentParser:
 
 
 def _sketch_targets(category: str, index: int, count: int):
+    from torchrl_sketch.config import compose_config
     from torchrl_sketch.data import load_category
-    from torchrl_sketch.execute import REPO_ROOT, make_gridmap, make_ik_config
+    from torchrl_sketch.execute import make_gridmap, make_ik_config
 
-    with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
-        cfg = compose(config_name="execute", overrides=["robot=kinematic"])
+    cfg = compose_config("execute", ["robot=kinematic"])
     drawing = load_category(cfg.data.root, category, limit=index + 1)[index]
     path = pen_path(cv.trace_waypoints(cv.fit_to_canvas(drawing.strokes)))
     path = np.concatenate([path[:count], np.repeat(path[-1:], max(0, count - len(path)), axis=0)])

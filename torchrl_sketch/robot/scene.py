@@ -351,7 +351,7 @@ class DrawingScene:
         cv2.line(self.ink_pixels, start, self._ink_texture_point(xy), (*INK_COLOUR, 255), width, cv2.LINE_AA, shift=4)
         self._ink_dirty = True
 
-    def _capture(self) -> np.ndarray:
+    def capture(self) -> np.ndarray:
         """One frame: every camera view side by side, each labelled with its name."""
         if self._ink_dirty:
             self.ink_texture.upload(self.ink_pixels)
@@ -430,13 +430,13 @@ class DrawingScene:
             inking.append(touching)
             if self.cameras and step % frame_every == 0:
                 start = clock.perf_counter()
-                frames.append(self._capture())
+                frames.append(self.capture())
                 render_seconds += clock.perf_counter() - start
         if current:
             strokes.append(np.asarray(current))
         if self.cameras:
             start = clock.perf_counter()
-            frames.append(self._capture())  # the finished drawing
+            frames.append(self.capture())  # the finished drawing
             render_seconds += clock.perf_counter() - start
         return Execution(
             ink_strokes=strokes,
