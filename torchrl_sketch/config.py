@@ -453,7 +453,7 @@ class IKSchema:
 
 
 @dataclass
-class CameraView:
+class CameraViewSchema:
     name: str = MISSING
     eye: list[float] = MISSING
     target: list[float] = MISSING
@@ -476,7 +476,7 @@ class SimSchema:
     camera_width: int = MISSING
     camera_height: int = MISSING
     camera_fps: float = MISSING
-    views: list[CameraView] = MISSING
+    views: list[CameraViewSchema] = MISSING
     ink_texture_size: int = MISSING
 
 

@@ -26,9 +26,8 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
-import torchrl_sketch.config  # noqa: F401  (registers the config schemas)
 from torchrl_sketch import canvas as cv
-from torchrl_sketch.config import to_container
+from torchrl_sketch.config import to_container  # importing it registers the config schemas
 from torchrl_sketch.data import Drawing, build_references, drawing_to_canvas, load_category, rasterize
 from torchrl_sketch.data.images import read_sketch_file
 from torchrl_sketch.evaluation.figures import sketch_figure
