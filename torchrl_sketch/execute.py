@@ -192,9 +192,11 @@ def run(cfg: DictConfig, out_dir: str | Path) -> dict:
     start = time.perf_counter()
     states, targets, ik = plan(waypoints, gridmap, arm, make_ik_config(cfg.robot), cfg.robot.gridmap.retreat)
     ik_seconds = time.perf_counter() - start
-    log.info("IK: %d targets in %.3f s, max error %.3f mm, max joint step %.2f deg", len(targets), ik_seconds,
-             ik.max_position_error * 1e3, ik.max_joint_step_deg)
     reached = arm.forward(ik.q)[:, :3, 3].detach().numpy()
+    drawn = len(targets) - (1 if cfg.robot.gridmap.retreat > 0 else 0)  # the path without the final retreat
+    joint_step_deg = float(torch.rad2deg((ik.q[1:drawn] - ik.q[: drawn - 1]).abs().max())) if drawn > 1 else 0.0
+    log.info("IK: %d targets in %.3f s, max error %.3f mm, max joint step along the sketch %.2f deg", len(targets),
+             ik_seconds, ik.max_position_error * 1e3, joint_step_deg)
 
     metrics: dict = {
         "sketch": label,
@@ -205,7 +207,7 @@ def run(cfg: DictConfig, out_dir: str | Path) -> dict:
         "ik_seconds": ik_seconds,
         "ik_max_error_m": ik.max_position_error,
         "ik_max_tilt_deg": float(ik.tilt_deg.max()),
-        "ik_max_joint_step_deg": ik.max_joint_step_deg,
+        "ik_max_joint_step_deg": joint_step_deg,  # between neighbouring targets of the sketch (a branch flip shows here)
     }
     if sim_config is not None:
         from torchrl_sketch.robot.scene import DrawingScene
