@@ -145,6 +145,19 @@ def test_svg_paths_polylines_and_lines_become_strokes(tmp_path):
     assert np.allclose(line, [[100, 30], [100, 110]])
 
 
+def test_an_ndjson_sketch_file_gives_its_entry_at_sketch_index():
+    from torchrl_sketch.data import load_category
+    from torchrl_sketch.data.images import read_sketch_file
+    from torchrl_sketch.data.root import SAMPLE_ROOT
+
+    path = SAMPLE_ROOT / "simplified" / "sun.ndjson"
+    drawing = read_sketch_file(path, index=2)
+    expected = load_category(SAMPLE_ROOT, "sun", limit=3)[2]
+    assert drawing.key_id == expected.key_id and drawing.category == "sun"
+    with pytest.raises(ValueError, match=r"sketch.index=99 but the file has 30"):
+        read_sketch_file(path, index=99)
+
+
 @pytest.mark.parametrize("name, content", [("blank.png", None), ("empty.svg", '<svg xmlns="http://www.w3.org/2000/svg"/>')])
 def test_a_sketch_file_with_no_strokes_is_an_error_naming_the_file(tmp_path, name, content):
     from torchrl_sketch.data.images import EmptySketchError, read_sketch_file
