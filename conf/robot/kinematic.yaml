@@ -1,4 +1,9 @@
 # TEO's right arm, IK only (no simulation): the executed sketch is the forward kinematics of the IK solution.
+# Types and ranges: torchrl_sketch/config.py (RobotConfig); these values are the only defaults.
+defaults:
+  - schema
+  - _self_
+
 name: kinematic
 simulate: false
 urdf: robots/teo/teo.urdf     # relative to the repository root
@@ -18,6 +23,7 @@ board:
 gridmap:
   cell_size: 0.003   # l1, metres per canvas pixel: the 84 px canvas spans 0.252 m
   pen_lift: 0.02     # l2, marker lifted this far off the surface for pen-up moves
+  retreat: 0.10      # m: after the last stroke the marker lifts and backs off this far, leaving the drawing in view
 
 ik:
   max_tilt_deg: 20.0        # marker axis within this cone around the board normal (free inside)
@@ -34,5 +40,6 @@ ik:
   seed: 0
   on_unreachable: raise     # raise | warn
 
+sim: null             # robot=sapien adds the simulation settings
 ink_threshold: 0.002  # m: tip height above the surface that still inks
 image_size: 512       # side of the high-resolution executed-sketch image
