@@ -132,8 +132,12 @@ def reference_drawing(cfg: DictConfig) -> tuple[Drawing, str]:
 
 
 # ------------------------------------------------------------------------------------- the run
-def run(cfg: DictConfig, out_dir: Path) -> dict:
-    """Plan, solve, execute and write every output of one sketch into ``out_dir``; returns the metrics."""
+def run(cfg: DictConfig, out_dir: Path, progress: Callable[[str], None] = lambda stage: None) -> dict:
+    """Plan, solve, execute and write every output of one sketch into ``out_dir``; returns the metrics.
+
+    ``progress`` is told each stage as it begins: ``"planning"``, ``"simulating"`` or ``"kinematics"``,
+    ``"writing outputs"`` (the browser app's robot jobs show it).
+    """
     from torchrl_sketch.robot import outputs
 
     torch.set_num_threads(cfg.threads)
@@ -147,6 +151,7 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
         drawing, label = reference_drawing(cfg)
         size, reference = cv.CANVAS_SIZE, rasterize(drawing, cv.CANVAS_SIZE)
         waypoints = POLICIES[cfg.policy](drawing, cfg)
+    progress("planning")
     commanded = commanded_canvas(waypoints, size)
     gridmap = make_gridmap(cfg.robot, size)
     arm = TeoArm(REPO_ROOT / cfg.robot.urdf)
@@ -166,6 +171,7 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
         "ik_max_tilt_deg": float(ik.tilt_deg.max()),
         "ik_max_joint_step_deg": ik.max_joint_step_deg,
     }
+    progress("simulating" if cfg.robot.simulate else "kinematics")
     if cfg.robot.simulate:
         from torchrl_sketch.robot.scene import DrawingScene, SimConfig
 
@@ -200,6 +206,7 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
 
     import imageio.v2 as imageio
 
+    progress("writing outputs")
     imageio.imwrite(out_dir / "executed_84.png", (255 * (1 - executed)).astype(np.uint8))
     imageio.imwrite(out_dir / f"executed_{image.shape[0]}.png", 255 - image)
     sketch_figure(out_dir / "waypoints.png", reference, commanded, waypoints, f"{label}: {cfg.policy if not cfg.waypoints else 'waypoints'}")
