@@ -1,0 +1,30 @@
+"""``python -m torchrl_sketch.serve [port=8000] [host=127.0.0.1] [jobs.robot=kinematic] ...`` (conf/serve.yaml)."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import hydra
+import uvicorn
+from omegaconf import DictConfig, OmegaConf
+
+from torchrl_sketch.runs import record_run
+from torchrl_sketch.serve.app import create_app
+
+log = logging.getLogger(__name__)
+
+
+@hydra.main(config_path="../../conf", config_name="serve", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    from hydra.core.hydra_config import HydraConfig
+
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    record_run(run_dir, OmegaConf.to_container(cfg, resolve=True), seed=0)
+    app = create_app(cfg, run_dir)
+    log.info("open http://%s:%d/ in a browser (robot jobs write into %s)", cfg.host, cfg.port, run_dir / "jobs")
+    uvicorn.run(app, host=cfg.host, port=cfg.port, log_config=None)
+
+
+if __name__ == "__main__":
+    main()
