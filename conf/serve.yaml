@@ -10,6 +10,7 @@ classifier: checkpoints/classifier_paper13.pt      # the classifier that guesses
 max_moves: 150            # the agent's moves per redraw (Table 2: total_strokes)
 guesses: 3                # categories returned per guess, most probable first
 threads: 1                # torch.set_num_threads of the server process
+bf16: false               # Q-network under bfloat16 autocast: faster for large batches on CPUs with AMX/AVX512-BF16, slower for one drawing, and its argmax can differ from the fp32 agent's
 
 # What a drawing may hold (POST /api/redraw, /api/classify, /api/execute); larger answers 413 / 422.
 limits:
@@ -22,7 +23,7 @@ limits:
 # batched SketchEnv episode (one forward pass of the Q-network per move for the whole batch).
 batching:
   max_batch: 32           # drawings per batched episode
-  max_wait_ms: 10         # after the first request, wait this long for others to join its batch
+  max_wait_ms: 20         # after the first request, wait this long for others to join its batch
   max_pending: 128        # requests waiting for the agent; beyond, 503
 
 # Robot jobs (POST /api/execute): one at a time, each in its own process, run by

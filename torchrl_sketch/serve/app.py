@@ -75,7 +75,7 @@ def create_app(cfg: DictConfig, run_dir: Path) -> FastAPI:
     """
     torch.set_num_threads(cfg.threads)
     limits = DrawingLimits(**cfg.limits)
-    sketcher = Sketcher(resolve_path(cfg.checkpoint), resolve_path(cfg.classifier), cfg.max_moves, cfg.guesses)
+    sketcher = Sketcher(resolve_path(cfg.checkpoint), resolve_path(cfg.classifier), cfg.max_moves, cfg.guesses, cfg.bf16)
     batching = cfg.batching
     redraws = BatchWorker(sketcher.redraw, batching.max_batch, batching.max_wait_ms / 1e3, batching.max_pending, "redraw")
     classifications = BatchWorker(sketcher.classify, batching.max_batch, batching.max_wait_ms / 1e3, batching.max_pending, "classify")

@@ -61,8 +61,10 @@ class Sketcher:
     :class:`BatchWorker` runs every call on its one thread.
     """
 
-    def __init__(self, checkpoint: Path, classifier: Path, max_moves: int, top_k: int, canvas_size: int = cv.CANVAS_SIZE):
-        self.actor = load_agent(checkpoint)
+    def __init__(
+        self, checkpoint: Path, classifier: Path, max_moves: int, top_k: int, bf16: bool = False, canvas_size: int = cv.CANVAS_SIZE
+    ):
+        self.actor = load_agent(checkpoint, bf16=bf16)
         self.classifier, classifier_checkpoint = load_classifier(classifier)
         self.categories: list[str] = list(classifier_checkpoint["categories"])
         self.max_moves = int(max_moves)
