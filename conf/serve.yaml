@@ -1,36 +1,46 @@
 # Sketch with TEO in the browser: python -m torchrl_sketch.serve [port=8000] [host=127.0.0.1]
 #   A person draws, the classifier guesses, the agent redraws it and TEO executes it (robot jobs).
 #   Robot jobs write into <run dir>/jobs/<id>/ (override the run dir with hydra.run.dir=DIR).
+defaults:
+  - serve_schema    # types and allowed values: torchrl_sketch/config.py
+  - _self_
+
 host: 127.0.0.1
-port: 8000                # 0: any free port (the log says which)
+port: 8000                # 0: any free port
+seed: 0                   # the greedy agent is deterministic; seeds Python, NumPy and torch all the same
+device: cpu               # cpu | cuda: where the agent and the classifier run
+threads: 1                # torch.set_num_threads of the server process
 
 # Relative paths are relative to the repository root.
 checkpoint: checkpoints/agent_dqn.pt               # the agent that redraws (load_agent)
-classifier: checkpoints/classifier_paper13.pt      # the classifier that guesses (load_classifier)
+classifier:
+  checkpoint: checkpoints/classifier_paper13.pt    # the classifier that guesses (load_classifier)
 max_moves: 150            # the agent's moves per redraw (Table 2: total_strokes)
 guesses: 3                # categories returned per guess, most probable first
-threads: 1                # torch.set_num_threads of the server process
-bf16: false               # Q-network under bfloat16 autocast: faster for large batches on CPUs with AMX/AVX512-BF16, slower for one drawing, and its argmax can differ from the fp32 agent's
+# The Q-network under bfloat16 autocast: faster for large batches on CPUs with AMX / AVX512-BF16,
+# slower for a single drawing, and its argmax may differ from the fp32 agent's now and then.
+bf16: false
 
-# What a drawing may hold (POST /api/redraw, /api/classify, /api/execute); larger answers 413 / 422.
+# What a drawing may hold (POST /api/redraw, /api/classify, /api/execute); beyond, 413 or 422.
 limits:
   max_body_bytes: 262144  # request body, bytes (413 beyond)
   max_strokes: 200        # strokes per drawing (the 345 development files: at most 185)
-  max_points: 5000        # points over all strokes (simplified files: at most 723; the page sends its raw pointer path)
+  max_points: 5000        # points over all strokes (simplified files: at most 723; the page sends its pointer path)
   max_abs_coordinate: 1.0e6   # |x|, |y| in the client's units
 
-# Redraws and guesses are batched: requests that arrive while the agent is busy run together as one
-# batched SketchEnv episode (one forward pass of the Q-network per move for the whole batch).
+# Redraws and guesses are batched: requests that arrive while the agent is busy, or in a burst, run
+# together in one batched SketchEnv episode (one Q-network forward pass per move for the whole batch).
 batching:
   max_batch: 32           # drawings per batched episode
-  max_wait_ms: 20         # after the first request, wait this long for others to join its batch
+  quiet_ms: 20            # a batch closes when no request has come for this long ...
+  max_wait_ms: 200        # ... or this long after its first request
   max_pending: 128        # requests waiting for the agent; beyond, 503
 
-# Robot jobs (POST /api/execute): one at a time, each in its own process, run by
-# torchrl_sketch.execute.run on the agent's waypoints with conf/execute.yaml and these overrides.
+# Robot jobs (POST /api/execute): one at a time, each in its own process, running
+# torchrl_sketch.execute.run on the agent's waypoints with conf/execute.yaml, robot=<robot> and overrides.
 jobs:
   robot: sapien           # conf/robot/<robot>.yaml: sapien (simulated; video where a Vulkan device exists) | kinematic (IK only)
-  overrides: []           # further overrides of conf/execute.yaml, e.g. 'jobs.overrides=["robot.sim.camera_fps=5"]'
+  overrides: []           # more overrides of conf/execute.yaml, e.g. 'jobs.overrides=["robot.sim.camera_fps=5"]'
   max_jobs: 4             # jobs queued or running; beyond, 429
   timeout_s: 600          # a job running longer is stopped and reported failed
   keep: 100               # finished jobs remembered (their files stay in the run directory)

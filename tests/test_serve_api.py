@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import json
 import os
 import signal
 import time
@@ -15,11 +16,13 @@ import numpy as np
 import pytest
 import torch
 from fastapi import FastAPI
+from hydra.errors import ConfigCompositionException
 
 from torchrl_sketch import canvas as cv
-from torchrl_sketch.data import PAPER_CATEGORIES, load_category, paper_test_drawings, rasterize
+from torchrl_sketch.config import ConfigError, compose_config
+from torchrl_sketch.data import PAPER_CATEGORIES, category_file, load_category, paper_test_drawings, rasterize
 from torchrl_sketch.execute import commanded_canvas
-from torchrl_sketch.serve import compose_config, create_app, serve_in_background
+from torchrl_sketch.serve import create_app, serve_in_background
 
 torch.set_num_threads(1)
 LINE = {"drawing": [[[0, 30, 60], [0, 40, 0]]]}
@@ -71,6 +74,18 @@ def flower():
     return load_category(None, "flower", limit=1)[0]
 
 
+# ----------------------------------------------------------------------------------------- config
+def test_a_bad_serve_override_fails_when_the_config_is_composed():
+    with pytest.raises(ConfigCompositionException) as error:
+        compose_config("serve", ["port=abc"])
+    assert "port" in str(error.value.__cause__) and "abc" in str(error.value.__cause__)
+    with pytest.raises(ConfigError) as error:
+        compose_config("serve", ["port=70000", "jobs.robot=arm", "limits.max_points=0", "batching.max_wait_ms=-1"])
+    for line in ("port=70000: expected a TCP port in [0, 65535]", "jobs.robot='arm': expected one of the robot configs in conf/robot: kinematic, sapien",
+                 "limits.max_points=0: expected a number > 0", "batching.max_wait_ms=-1.0: expected a number >= 0"):
+        assert line in str(error.value)
+
+
 # ------------------------------------------------------------------------------- redraw, guesses
 def test_redraw_answers_the_agents_waypoints_canvas_and_scores(server, flower):
     answer = server.client.post("/api/redraw", json=drawing_json(flower)).json()
@@ -87,6 +102,14 @@ def test_redraw_answers_the_agents_waypoints_canvas_and_scores(server, flower):
     assert answer["similarity"] > 0.2 and canvas.sum() > 100  # the agent drew, mostly on the sketch
     assert answer["guesses"][0]["category"] == "flower"
     assert len(answer["agent_guesses"]) == 3
+
+
+def test_a_quick_draw_ndjson_line_is_a_valid_request(server):
+    with category_file(None, "sun").open() as file:
+        line = file.readline()
+    assert set(json.loads(line)) > {"drawing"}  # word, key_id, countrycode, ... are ignored
+    response = server.client.post("/api/redraw", content=line, headers={"Content-Type": "application/json"})
+    assert response.status_code == 200 and response.json()["guesses"][0]["category"] == "sun"
 
 
 def test_any_coordinate_range_is_fitted_to_the_same_redraw(server, flower):
@@ -132,6 +155,7 @@ BAD_BODIES = {
     "malformed JSON": ('{"drawing": [[[1, 2], [3', 400, "malformed JSON"),
     "not an object": ("[1, 2]", 422, "body: Input should be an object"),
     "no drawing key": ('{"strokes": []}', 422, "drawing: Field required"),
+    "drawing not a list": ('{"drawing": "a cat"}', 422, "drawing: Input should be a valid array (got 'a cat')"),
     "unequal x/y lengths": ('{"drawing": [[[1, 2, 3], [4, 5]]]}', 422, "stroke 0 has 3 x values but 2 y values"),
     "string coordinate": ('{"drawing": [[[1, 2], [3, 4]], [[1, "a"], [3, 4]]]}', 422, "stroke 1, x[1]: Input should be a valid number (got 'a')"),
     "boolean coordinate": ('{"drawing": [[[1, 2], [3, true]]]}', 422, "stroke 0, y[1]: Input should be a valid number"),
@@ -204,7 +228,7 @@ def test_a_full_robot_queue_answers_429(server):
         responses = list(pool.map(lambda _: server.client.post("/api/execute", json=LINE), range(3)))
     assert sorted(r.status_code for r in responses) == [202, 202, 429]
     refused = next(r for r in responses if r.status_code == 429).json()["error"]
-    assert "the robot is busy: 2 jobs are queued or running (at most 2)" in refused
+    assert "the robot is busy: 2 of at most 2 jobs are queued or running" in refused
     for accepted in (r for r in responses if r.status_code == 202):
         assert wait_for_job(server.client, accepted.json()["job"])["status"] == "done"
 

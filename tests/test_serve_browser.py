@@ -19,6 +19,8 @@ import httpx
 import numpy as np
 import pytest
 
+from torchrl_sketch.robot.scene import render_device_available
+
 REPO_ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM, CHROMEDRIVER = Path("/usr/bin/chromium"), Path("/usr/bin/chromedriver")
 # Headless Chromium on a machine that reaches no network but package registries: without the
@@ -126,9 +128,9 @@ def test_a_person_draws_sees_guesses_redraws_and_watches_teo(server, browser, tm
     finger.perform()
     assert browser.execute_script("return strokes.map((s) => s.xs.length)") == [5, 5]
 
-    guesses = wait_until(
-        lambda: [li.text for li in browser.find_elements(By.CSS_SELECTOR, "#guesses li:not(.empty)")], 30, "the classifier's guesses"
-    )
+    latest_guesses = """const list = document.getElementById('guesses');
+        return list.dataset.answered === String(classifySequence) ? [...list.children].map((li) => li.textContent) : null;"""
+    guesses = wait_until(lambda: browser.execute_script(latest_guesses), 30, "the classifier's guesses on both strokes")
     assert len(guesses) == 3 and guesses[0].startswith("triangle"), guesses
 
     browser.find_element(By.ID, "redraw").click()
@@ -147,9 +149,13 @@ def test_a_person_draws_sees_guesses_redraws_and_watches_teo(server, browser, tm
     browser.find_element(By.ID, "teo").click()
     wait_until(lambda: browser.find_element(By.ID, "stage").text.startswith(("Done", "The robot job failed")), 240, "TEO's job")
     assert browser.find_element(By.ID, "stage").text.startswith("Done"), browser.find_element(By.ID, "stage").text
-    video = browser.find_element(By.CSS_SELECTOR, "#video-frame img")
-    assert video.get_attribute("src").split("?")[0].endswith("/execution.gif")
-    assert browser.execute_script("return arguments[0].naturalWidth", video) == 192
+    if render_device_available():  # the camera needs a Vulkan device (.ci/run installs lavapipe)
+        video = browser.find_element(By.CSS_SELECTOR, "#video-frame img")
+        assert video.get_attribute("src").split("?")[0].endswith("/execution.gif")
+        assert browser.execute_script("return arguments[0].naturalWidth", video) == 192
+    else:
+        assert "no Vulkan device" in browser.find_element(By.ID, "stage").text
+    assert browser.execute_script("return document.getElementById('executed').naturalWidth") == 512
     links = {a.get_attribute("id"): a.get_attribute("href") for a in browser.find_elements(By.CSS_SELECTOR, "#downloads a")}
     assert httpx.get(links["download-svg"]).text.startswith("<svg")
     assert httpx.get(links["download-csv"]).text.startswith("index,canvas_x")

@@ -315,6 +315,50 @@ class EvaluateRoot(RunConfig):
     pretrained: Optional[str] = MISSING
 
 
+@dataclass
+class ServeClassifierConfig:
+    checkpoint: str = MISSING
+
+
+@dataclass
+class ServeLimitsConfig:
+    max_body_bytes: int = MISSING
+    max_strokes: int = MISSING
+    max_points: int = MISSING
+    max_abs_coordinate: float = MISSING
+
+
+@dataclass
+class ServeBatchingConfig:
+    max_batch: int = MISSING
+    quiet_ms: float = MISSING
+    max_wait_ms: float = MISSING
+    max_pending: int = MISSING
+
+
+@dataclass
+class ServeJobsConfig:
+    robot: str = MISSING  # a conf/robot/<name>.yaml (checked in validate)
+    overrides: list[str] = MISSING
+    max_jobs: int = MISSING
+    timeout_s: float = MISSING
+    keep: int = MISSING
+
+
+@dataclass
+class ServeRoot(RunConfig):
+    host: str = MISSING
+    port: int = MISSING
+    checkpoint: str = MISSING
+    classifier: ServeClassifierConfig = MISSING
+    max_moves: int = MISSING
+    guesses: int = MISSING
+    bf16: bool = MISSING
+    limits: ServeLimitsConfig = MISSING
+    batching: ServeBatchingConfig = MISSING
+    jobs: ServeJobsConfig = MISSING
+
+
 GROUP_SCHEMAS = {
     "data": DataConfig,
     "env": EnvConfig,
@@ -330,6 +374,7 @@ ROOT_SCHEMAS = {
     "pretrain_schema": PretrainRoot,
     "train_classifier_schema": TrainClassifierRoot,
     "evaluate_schema": EvaluateRoot,
+    "serve_schema": ServeRoot,
 }
 
 
@@ -395,12 +440,15 @@ POSITIVE = (
     "collector.frames_per_batch", "logger.log_interval", "eval.per_category", "classifier.train.steps",
     "classifier.train.batch_size", "classifier.train.lr", "classifier.eval.batch_size",
     "data.limit_per_category", "classifier.max_per_category",
+    "max_moves", "guesses", "limits.max_body_bytes", "limits.max_strokes", "limits.max_points",
+    "limits.max_abs_coordinate", "batching.max_batch", "batching.max_pending", "jobs.max_jobs", "jobs.timeout_s",
+    "jobs.keep",
 )
 NON_NEGATIVE = (
     "data.margin", "dqn.warmup_frames", "dqn.margin.weight", "dqn.margin.margin", "dqn.calibration.ridge",
     "env.step_penalty", "env.pixel_strokes", "dqn.pixel_strokes", "collector.init_random_frames",
     "collector.num_workers", "classifier.train.weight_decay", "classifier.augment.max_shift",
-    "pretrain.style.long_move_bias",
+    "pretrain.style.long_move_bias", "batching.quiet_ms", "batching.max_wait_ms",
 )
 PROBABILITIES = (
     "data.test_fraction", "dqn.gamma", "dqn.epsilon", "dqn.demonstrations.share", "classifier.test_fraction", "classifier.model.dropout",
@@ -433,6 +481,11 @@ def validate(cfg: DictConfig) -> DictConfig:
     categories = OmegaConf.select(cfg, "classifier.categories")
     if categories is not None and not (categories in ("paper", "all") or OmegaConf.is_list(categories)):
         errors.append(f"classifier.categories={categories!r}: expected 'paper', 'all' or a list of category names")
+    _check(errors, cfg, "port", lambda port: 0 <= port <= 65535, "a TCP port in [0, 65535] (0: any free port)")
+    robot = OmegaConf.select(cfg, "jobs.robot")
+    if robot is not None and not (CONF_DIR / "robot" / f"{robot}.yaml").is_file():
+        available = ", ".join(sorted(path.stem for path in (CONF_DIR / "robot").glob("*.yaml")))
+        errors.append(f"jobs.robot={robot!r}: expected one of the robot configs in conf/robot: {available}")
     if errors:
         raise ConfigError("invalid config:\n  " + "\n  ".join(errors))
     return cfg

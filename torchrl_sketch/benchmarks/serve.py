@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import json
 import socket
 import subprocess
 import sys
@@ -71,22 +72,22 @@ def running_server(overrides: list[str]):
                 process.wait(timeout=30)
 
 
-def _bodies(count: int) -> list[dict]:
-    """``count`` test sketches, cycling over the paper's 13 categories."""
+def _bodies(count: int) -> list[bytes]:
+    """``count`` test sketches as request bodies (encoded once, outside the timing), cycling over the 13 categories."""
     test_sets = paper_test_drawings(None, limit_per_category=200)
     drawings = [test_sets[PAPER_CATEGORIES[k % len(PAPER_CATEGORIES)]][k // len(PAPER_CATEGORIES)] for k in range(count)]
-    return [{"drawing": [[s[:, 0].tolist(), s[:, 1].tolist()] for s in d.strokes]} for d in drawings]
+    return [json.dumps({"drawing": [[s[:, 0].tolist(), s[:, 1].tolist()] for s in d.strokes]}).encode() for d in drawings]
 
 
-async def _timed(client: httpx.AsyncClient, body: dict) -> float:
+async def _timed(client: httpx.AsyncClient, body: bytes) -> float:
     start = time.perf_counter()
-    response = await client.post("/api/redraw", json=body)
+    response = await client.post("/api/redraw", content=body, headers={"Content-Type": "application/json"})
     response.raise_for_status()
     response.json()
     return time.perf_counter() - start
 
 
-async def _concurrent_rounds(url: str, bodies: list[dict], rounds: int) -> tuple[list[float], list[float]]:
+async def _concurrent_rounds(url: str, bodies: list[bytes], rounds: int) -> tuple[list[float], list[float]]:
     limits = httpx.Limits(max_connections=len(bodies), max_keepalive_connections=len(bodies))
     async with httpx.AsyncClient(base_url=url, timeout=300, limits=limits) as client:
         await asyncio.gather(*(_timed(client, body) for body in bodies))  # opens the connections
@@ -98,7 +99,7 @@ async def _concurrent_rounds(url: str, bodies: list[dict], rounds: int) -> tuple
     return latencies, walls
 
 
-async def _sequential(url: str, bodies: list[dict]) -> list[float]:
+async def _sequential(url: str, bodies: list[bytes]) -> list[float]:
     async with httpx.AsyncClient(base_url=url, timeout=300) as client:
         await _timed(client, bodies[0])
         return [await _timed(client, body) for body in bodies]

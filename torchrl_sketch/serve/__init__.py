@@ -5,6 +5,6 @@ TEO execute it. ``app`` holds the FastAPI app and its JSON API, ``schema`` what 
 ``sketcher`` the batched agent and classifier, ``jobs`` the robot jobs, ``static/`` the page.
 """
 
-from torchrl_sketch.serve.app import compose_config, create_app, serve_in_background
+from torchrl_sketch.serve.app import create_app, serve_in_background
 
-__all__ = ["compose_config", "create_app", "serve_in_background"]
+__all__ = ["create_app", "serve_in_background"]

@@ -7,9 +7,10 @@ from pathlib import Path
 
 import hydra
 import uvicorn
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
-from torchrl_sketch.runs import record_run
+import torchrl_sketch.config  # noqa: F401  (registers the config schemas)
+from torchrl_sketch.runs import start_run
 from torchrl_sketch.serve.app import create_app
 
 log = logging.getLogger(__name__)
@@ -19,8 +20,7 @@ log = logging.getLogger(__name__)
 def main(cfg: DictConfig) -> None:
     from hydra.core.hydra_config import HydraConfig
 
-    run_dir = Path(HydraConfig.get().runtime.output_dir)
-    record_run(run_dir, OmegaConf.to_container(cfg, resolve=True), seed=0)
+    run_dir = start_run(cfg, Path(HydraConfig.get().runtime.output_dir))
     app = create_app(cfg, run_dir)
     log.info("open http://%s:%d/ in a browser (robot jobs write into %s)", cfg.host, cfg.port, run_dir / "jobs")
     uvicorn.run(app, host=cfg.host, port=cfg.port, log_config=None)

@@ -29,13 +29,13 @@ import uvicorn
 from fastapi import FastAPI, Request
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
-from hydra import compose, initialize_config_dir
+from hydra import compose
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig
 from starlette.exceptions import HTTPException
 
+from torchrl_sketch.config import compose_config, validate
 from torchrl_sketch.execute import resolve_path
-from torchrl_sketch.runs import REPO_ROOT
 from torchrl_sketch.serve.jobs import QueueFull, RobotJobs
 from torchrl_sketch.serve.schema import DrawingLimits, DrawingRequest, ValidationError, describe_errors
 from torchrl_sketch.serve.sketcher import BatchWorker, Busy, Redraw, Sketcher, png_base64
@@ -43,7 +43,6 @@ from torchrl_sketch.serve.sketcher import BatchWorker, Busy, Redraw, Sketcher, p
 log = logging.getLogger(__name__)
 
 STATIC_DIR = Path(__file__).parent / "static"
-CONFIG_DIR = REPO_ROOT / "conf"
 
 
 class ApiError(Exception):
@@ -54,17 +53,16 @@ class ApiError(Exception):
         self.status, self.message = status, message
 
 
-def compose_config(config_name: str, overrides: list[str]) -> DictConfig:
-    """``conf/<config_name>.yaml`` with overrides, inside a Hydra app (``hydra.main``) or outside one."""
-    if GlobalHydra.instance().is_initialized():
-        return compose(config_name=config_name, overrides=overrides)
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose(config_name=config_name, overrides=overrides)
-
-
 def execute_config(jobs: DictConfig) -> DictConfig:
-    """The ``conf/execute.yaml`` robot jobs run with: ``robot=<jobs.robot>`` plus ``jobs.overrides``."""
-    return compose_config("execute", [f"robot={jobs.robot}", *jobs.overrides])
+    """The ``conf/execute.yaml`` robot jobs run with: ``robot=<jobs.robot>`` plus ``jobs.overrides``.
+
+    Composed with the running Hydra app's search path under ``python -m torchrl_sketch.serve``, else
+    from ``conf/`` (tests, notebooks).
+    """
+    overrides = [f"robot={jobs.robot}", *jobs.overrides]
+    if GlobalHydra.instance().is_initialized():
+        return validate(compose(config_name="execute", overrides=overrides))
+    return compose_config("execute", overrides)
 
 
 def create_app(cfg: DictConfig, run_dir: Path) -> FastAPI:
@@ -75,10 +73,13 @@ def create_app(cfg: DictConfig, run_dir: Path) -> FastAPI:
     """
     torch.set_num_threads(cfg.threads)
     limits = DrawingLimits(**cfg.limits)
-    sketcher = Sketcher(resolve_path(cfg.checkpoint), resolve_path(cfg.classifier), cfg.max_moves, cfg.guesses, cfg.bf16)
+    sketcher = Sketcher(
+        resolve_path(cfg.checkpoint), resolve_path(cfg.classifier.checkpoint), cfg.max_moves, cfg.guesses, cfg.device, cfg.bf16
+    )
     batching = cfg.batching
-    redraws = BatchWorker(sketcher.redraw, batching.max_batch, batching.max_wait_ms / 1e3, batching.max_pending, "redraw")
-    classifications = BatchWorker(sketcher.classify, batching.max_batch, batching.max_wait_ms / 1e3, batching.max_pending, "classify")
+    timing = batching.max_batch, batching.quiet_ms / 1e3, batching.max_wait_ms / 1e3, batching.max_pending
+    redraws = BatchWorker(sketcher.redraw, *timing, "redraw")
+    classifications = BatchWorker(sketcher.classify, *timing, "classify")
     jobs = RobotJobs(execute_config(cfg.jobs), Path(run_dir) / "jobs", cfg.jobs.max_jobs, cfg.jobs.timeout_s, cfg.jobs.keep)
 
     @asynccontextmanager

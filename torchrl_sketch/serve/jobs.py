@@ -141,7 +141,9 @@ class RobotJobs:
         with self._lock:
             active = sum(job.active for job in self._jobs.values())
             if active >= self.max_jobs:
-                raise QueueFull(f"the robot is busy: {active} jobs are queued or running (at most {self.max_jobs}); try again when one finishes")
+                raise QueueFull(
+                    f"the robot is busy: {active} of at most {self.max_jobs} jobs are queued or running; try again when one finishes"
+                )
             job_id = secrets.token_hex(6)
             job = Job(id=job_id, directory=self.jobs_dir / f"{time.strftime('%Y%m%d-%H%M%S')}-{job_id}")
             self._jobs[job.id] = job

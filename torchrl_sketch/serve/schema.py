@@ -37,10 +37,11 @@ class DrawingLimits:
 class DrawingRequest(BaseModel):
     """``{"drawing": [[[x0, x1, ...], [y0, y1, ...]], ...]}``: strokes in any coordinate range.
 
+    Other keys are ignored, so a line of a Quick, Draw! ndjson file is a valid request as it is.
     Validate with ``model_validate_json(body, context={"limits": DrawingLimits(...)})``.
     """
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="ignore")
 
     drawing: list[Stroke]
 

@@ -62,10 +62,12 @@ class Sketcher:
     """
 
     def __init__(
-        self, checkpoint: Path, classifier: Path, max_moves: int, top_k: int, bf16: bool = False, canvas_size: int = cv.CANVAS_SIZE
+        self, checkpoint: Path, classifier: Path, max_moves: int, top_k: int, device: str = "cpu", bf16: bool = False,
+        canvas_size: int = cv.CANVAS_SIZE,
     ):
-        self.actor = load_agent(checkpoint, bf16=bf16)
-        self.classifier, classifier_checkpoint = load_classifier(classifier)
+        self.device = torch.device(device)
+        self.actor = load_agent(checkpoint, device=self.device, bf16=bf16)
+        self.classifier, classifier_checkpoint = load_classifier(classifier, map_location=self.device)
         self.categories: list[str] = list(classifier_checkpoint["categories"])
         self.max_moves = int(max_moves)
         self.top_k = min(int(top_k), len(self.categories))
@@ -78,11 +80,12 @@ class Sketcher:
     @torch.inference_mode()
     def guess(self, canvases: torch.Tensor) -> list[list[dict[str, Any]]]:
         """Top categories ``[{"category", "probability"}, ...]`` of uint8 canvases ``[B, M, M]``."""
-        probabilities = self.classifier(canvases.unsqueeze(1).float()).softmax(-1)
+        probabilities = self.classifier(canvases.to(self.device).unsqueeze(1).float()).softmax(-1)
         top = probabilities.topk(self.top_k, dim=-1)
+        top = top.values.cpu(), top.indices.cpu()
         return [
             [{"category": self.categories[int(i)], "probability": float(p)} for p, i in zip(values, indices)]
-            for values, indices in zip(top.values, top.indices)
+            for values, indices in zip(*top)
         ]
 
     def classify(self, drawings: Sequence[Drawing]) -> list[list[dict[str, Any]]]:
@@ -94,8 +97,8 @@ class Sketcher:
         """One greedy episode of ``max_moves`` moves per drawing, all in one batched environment."""
         references = self.references(drawings)
         env = SketchEnv(
-            references, batch_size=len(drawings), pixel_strokes=self.max_moves, total_strokes=self.max_moves,
-            seed=0, canvas_size=self.canvas_size,
+            references, batch_size=len(drawings), device=self.device, pixel_strokes=self.max_moves,
+            total_strokes=self.max_moves, seed=0, canvas_size=self.canvas_size,
         )
         episodes = run_episodes(env, self.actor)
         guesses, agent_guesses = self.guess(episodes.reference), self.guess(episodes.canvas)
@@ -129,13 +132,17 @@ class Busy(Exception):
 class BatchWorker(Generic[Item, Result]):
     """Runs ``function(items) -> results`` on one worker thread, batching the requests that queue up.
 
-    :meth:`submit` is awaited by each request; a loop task takes the first waiting item, lets others
-    join for up to ``max_wait`` seconds (and whatever arrived while the previous batch ran), up to
-    ``max_batch`` items, and runs them in one call. An exception fails that batch's requests only.
+    :meth:`submit` is awaited by each request; a loop task takes the first waiting item and whatever
+    arrived while the previous batch ran, then lets more join as long as each comes within ``quiet``
+    seconds of the last (a burst of requests is still being parsed), for at most ``max_wait`` seconds,
+    up to ``max_batch`` items, and runs them in one call. An exception fails that batch's requests only.
     """
 
-    def __init__(self, function: Callable[[list[Item]], list[Result]], max_batch: int, max_wait: float, max_pending: int, name: str):
-        self.function, self.max_batch, self.max_wait, self.max_pending, self.name = function, max_batch, max_wait, max_pending, name
+    def __init__(
+        self, function: Callable[[list[Item]], list[Result]], max_batch: int, quiet: float, max_wait: float, max_pending: int, name: str
+    ):
+        self.function, self.max_batch, self.name = function, max_batch, name
+        self.quiet, self.max_wait, self.max_pending = quiet, max_wait, max_pending
         self._executor = ThreadPoolExecutor(1, thread_name_prefix=name)
         self._queue: asyncio.Queue[tuple[Item, asyncio.Future]] | None = None
         self._task: asyncio.Task | None = None
@@ -168,9 +175,11 @@ class BatchWorker(Generic[Item, Result]):
             batch = [await self._queue.get()]
             deadline = loop.time() + self.max_wait
             while len(batch) < self.max_batch:
+                if self._queue.qsize():
+                    batch.append(self._queue.get_nowait())
+                    continue
                 try:
-                    batch.append(self._queue.get_nowait() if self._queue.qsize() else
-                                 await asyncio.wait_for(self._queue.get(), deadline - loop.time()))
+                    batch.append(await asyncio.wait_for(self._queue.get(), min(self.quiet, deadline - loop.time())))
                 except asyncio.TimeoutError:
                     break
             batch = [(item, future) for item, future in batch if not future.done()]  # clients that gave up

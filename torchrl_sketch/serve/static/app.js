@@ -132,7 +132,10 @@ async function classify() {
   if (strokes.length === 0) { emptyList($("guesses"), "draw to see its guesses"); return; }
   try {
     const answer = await api("/api/classify", drawingJson(strokes));
-    if (sequence === classifySequence) showGuesses($("guesses"), answer.guesses);
+    if (sequence === classifySequence) {
+      showGuesses($("guesses"), answer.guesses);
+      $("guesses").dataset.answered = String(sequence);  // the guesses shown are for the strokes shown
+    }
   } catch (error) {
     if (sequence === classifySequence) showMessage(`Guessing failed: ${error.message}`);
   }
