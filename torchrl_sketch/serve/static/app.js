@@ -188,27 +188,30 @@ function animateWaypoints(answer, referenceImage, inkImage) {
   agent.lineCap = "round";
   agent.lineJoin = "round";
 
+  function move(i, drawInk) {
+    const [x0, y0] = waypoints[i - 1];
+    const [x1, y1, penDown] = waypoints[i];
+    if ((x0 === x1 && y0 === y1 && !penDown) || (penDown && !drawInk)) return;
+    agent.beginPath();
+    agent.moveTo(centre(x0), centre(y0));
+    agent.lineTo(centre(x1), centre(y1));
+    agent.setLineDash(penDown ? [] : [scale, scale]);
+    agent.strokeStyle = penDown ? "#1f4fb8" : "#e08a1e";
+    agent.lineWidth = penDown ? 2 * scale : Math.max(1, scale / 3);
+    agent.stroke();
+    agent.setLineDash([]);
+  }
+
   function frame() {
-    for (let end = Math.min(waypoints.length, k + movesPerFrame); k < end; k++) {
-      const [x0, y0] = waypoints[k - 1];
-      const [x1, y1, penDown] = waypoints[k];
-      if (x0 === x1 && y0 === y1 && !penDown) continue;
-      agent.beginPath();
-      agent.moveTo(centre(x0), centre(y0));
-      agent.lineTo(centre(x1), centre(y1));
-      agent.setLineDash(penDown ? [] : [scale, scale]);
-      agent.strokeStyle = penDown ? "#1f4fb8" : "#e08a1e";
-      agent.lineWidth = penDown ? 2 * scale : Math.max(1, scale / 3);
-      agent.stroke();
-    }
+    for (let end = Math.min(waypoints.length, k + movesPerFrame); k < end; k++) move(k, true);
     if (k < waypoints.length) {
       animation = requestAnimationFrame(frame);
       return;
     }
-    // The end: the agent's exact canvas (its line model), over the reference.
-    agent.setLineDash([]);
+    // The end: the agent's exact canvas (its line model) over the reference, and its pen-up travel.
     background();
     paintCanvasImage(inkImage, [31, 79, 184]);
+    for (let i = 1; i < waypoints.length; i++) move(i, false);
     agentCanvas.dataset.state = "done";
     animation = null;
   }
