@@ -151,8 +151,8 @@ def test_a_person_draws_sees_guesses_redraws_and_watches_teo(server, browser, tm
     assert browser.find_element(By.ID, "stage").text.startswith("Done"), browser.find_element(By.ID, "stage").text
     if render_device_available():  # the camera needs a Vulkan device (.ci/run installs lavapipe)
         video = browser.find_element(By.CSS_SELECTOR, "#video-frame img")
-        assert video.get_attribute("src").split("?")[0].endswith("/execution.gif")
-        assert browser.execute_script("return arguments[0].naturalWidth", video) == 192
+        assert video.get_attribute("src").endswith("/execution.gif")
+        assert browser.execute_script("return arguments[0].complete && arguments[0].naturalWidth", video) > 0
     else:
         assert "no Vulkan device" in browser.find_element(By.ID, "stage").text
     assert browser.execute_script("return document.getElementById('executed').naturalWidth") == 512

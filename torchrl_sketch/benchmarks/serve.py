@@ -88,9 +88,10 @@ async def _timed(client: httpx.AsyncClient, body: bytes) -> float:
 
 
 async def _concurrent_rounds(url: str, bodies: list[bytes], rounds: int) -> tuple[list[float], list[float]]:
-    limits = httpx.Limits(max_connections=len(bodies), max_keepalive_connections=len(bodies))
+    # A connection per request: the server closes connections idle for 5 s, as some are between rounds.
+    limits = httpx.Limits(max_connections=len(bodies), max_keepalive_connections=0)
     async with httpx.AsyncClient(base_url=url, timeout=300, limits=limits) as client:
-        await asyncio.gather(*(_timed(client, body) for body in bodies))  # opens the connections
+        await asyncio.gather(*(_timed(client, body) for body in bodies))  # first-call costs of the server
         latencies, walls = [], []
         for _ in range(rounds):
             start = time.perf_counter()

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from torchrl_sketch.config import to_container
 from torchrl_sketch.runs import record_run, write_json_atomic
 
 log = logging.getLogger(__name__)
@@ -79,25 +80,28 @@ class Job:
         }
         if self.status == "done":
             links = {name: file_url.format(name=name) for name in sorted(self.files)}
-            video = (self.metrics or {}).get("video")
+            metrics = self.metrics or {}
+            video = metrics.get("video")
+            animation = metrics.get("gif") or (video if video and video.endswith(".gif") else None)
             executed = sorted(name for name in self.files if name.startswith("executed_") and name != "executed_84.png")
             answer.update(
                 metrics=self.metrics,
                 files=links,
-                video=links.get(video) if video else None,
+                video=links.get(video),
+                gif=links.get(animation),
                 executed_image=links.get(executed[-1]) if executed else None,
                 downloads={key: links[name] for key, name in DOWNLOADS.items() if name in links},
             )
         return answer
 
 
-def execute_job(config: dict[str, Any], directory: str, connection) -> None:
+def execute_job(config: DictConfig, directory: str, connection) -> None:
     """The job process: ``execute.run`` with the job's config, reporting stages and the outcome on ``connection``."""
     from torchrl_sketch.execute import run
 
     try:
         connection.send(("stage", "starting"))
-        metrics = run(OmegaConf.create(config), Path(directory), progress=lambda stage: connection.send(("stage", stage)))
+        metrics = run(config, Path(directory), progress=lambda stage: connection.send(("stage", stage)))
         connection.send(("done", metrics))
     except Exception as error:  # noqa: BLE001 - the job's failure is its result
         connection.send(("failed", f"{type(error).__name__}: {error}"))
@@ -113,7 +117,7 @@ class RobotJobs:
     """
 
     def __init__(self, execute_config: DictConfig, jobs_dir: Path, max_jobs: int, timeout_s: float, keep: int):
-        self.execute_config = OmegaConf.to_container(execute_config, resolve=True)
+        self.execute_config = execute_config
         self.jobs_dir, self.max_jobs, self.timeout_s, self.keep = Path(jobs_dir), int(max_jobs), float(timeout_s), int(keep)
         self._jobs: OrderedDict[str, Job] = OrderedDict()
         self._lock = threading.Lock()
@@ -172,8 +176,8 @@ class RobotJobs:
                 self._finish(job, error=f"{type(error).__name__}: {error}")
 
     def _run(self, job: Job) -> None:
-        config = dict(self.execute_config, waypoints=str(job.directory / "waypoints.json"))
-        record_run(job.directory, config, seed=0)
+        config = OmegaConf.merge(self.execute_config, {"waypoints": str(job.directory / "waypoints.json")})
+        record_run(job.directory, to_container(config), seed=int(config.get("seed", 0)))
         job.status, job.started = "running", time.time()
         self._set_stage(job, "starting")
         receiver, sender = self._context.Pipe(duplex=False)

@@ -258,14 +258,15 @@ function setProgress(fraction, state) {
   bar.parentElement.setAttribute("aria-valuenow", String(Math.round(100 * fraction)));
 }
 
-function showVideo(url) {
+// The camera's recording: the animated GIF where there is one (any browser plays it), else the video.
+function showVideo(job) {
   const frame = $("video-frame");
   frame.replaceChildren();
+  const url = job && (job.gif || job.video);
   if (!url) { frame.hidden = true; return; }
-  const isImage = /\.(gif|png|apng|webp)$/i.test(url);
-  const player = document.createElement(isImage ? "img" : "video");
-  player.src = `${url}?t=${Date.now()}`;
-  if (isImage) player.alt = "TEO drawing the sketch in SAPIEN";
+  const player = document.createElement(job.gif ? "img" : "video");
+  player.src = url;
+  if (job.gif) player.alt = "TEO drawing the sketch in SAPIEN";
   else { player.controls = true; player.autoplay = true; player.loop = true; player.muted = true; }
   frame.append(player);
   frame.hidden = false;
@@ -276,7 +277,7 @@ function showJob(job) {
     setProgress(1, "");
     const m = job.metrics || {};
     $("stage").textContent = `Done in ${job.elapsed_s.toFixed(1)} s (${m.robot || "robot"}; ${m.render_note || "no camera"}).`;
-    showVideo(job.video);
+    showVideo(job);
     $("executed").src = job.executed_image || "";
     $("executed-figure").hidden = !job.executed_image;
     if (m.similarity_to_commanded !== undefined) {
