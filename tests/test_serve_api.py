@@ -20,7 +20,7 @@ from hydra.errors import ConfigCompositionException
 
 from torchrl_sketch import canvas as cv
 from torchrl_sketch.config import ConfigError, compose_config
-from torchrl_sketch.data import PAPER_CATEGORIES, category_file, load_category, paper_test_drawings, rasterize
+from torchrl_sketch.data import PAPER_CATEGORIES, category_file, first_test_drawings, load_category, rasterize
 from torchrl_sketch.execute import commanded_canvas
 from torchrl_sketch.serve import create_app, serve_in_background
 
@@ -120,10 +120,9 @@ def test_any_coordinate_range_is_fitted_to_the_same_redraw(server, flower):
 
 
 def test_guesses_name_what_was_drawn(server):
-    test_sets = paper_test_drawings(None, limit_per_category=60)
     named = 0
-    for category in PAPER_CATEGORIES:
-        guesses = server.client.post("/api/classify", json=drawing_json(test_sets[category][0])).json()["guesses"]
+    for category, drawing in zip(PAPER_CATEGORIES, first_test_drawings(None, PAPER_CATEGORIES, per_category=1)):
+        guesses = server.client.post("/api/classify", json=drawing_json(drawing)).json()["guesses"]
         probabilities = [g["probability"] for g in guesses]
         assert len(guesses) == 3 and probabilities == sorted(probabilities, reverse=True) and sum(probabilities) <= 1 + 1e-6
         named += category in [g["category"] for g in guesses]

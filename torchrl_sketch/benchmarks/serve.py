@@ -25,7 +25,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from torchrl_sketch.data import PAPER_CATEGORIES, paper_test_drawings
+from torchrl_sketch.data import PAPER_CATEGORIES, first_test_drawings
 from torchrl_sketch.runs import REPO_ROOT
 
 
@@ -74,8 +74,10 @@ def running_server(overrides: list[str]):
 
 def _bodies(count: int) -> list[bytes]:
     """``count`` test sketches as request bodies (encoded once, outside the timing), cycling over the 13 categories."""
-    test_sets = paper_test_drawings(None, limit_per_category=200)
-    drawings = [test_sets[PAPER_CATEGORIES[k % len(PAPER_CATEGORIES)]][k // len(PAPER_CATEGORIES)] for k in range(count)]
+    categories = len(PAPER_CATEGORIES)
+    per_category = -(-count // categories)
+    by_category = first_test_drawings(None, PAPER_CATEGORIES, per_category)  # category after category
+    drawings = [by_category[(k % categories) * per_category + k // categories] for k in range(count)]
     return [json.dumps({"drawing": [[s[:, 0].tolist(), s[:, 1].tolist()] for s in d.strokes]}).encode() for d in drawings]
 
 
