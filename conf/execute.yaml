@@ -7,6 +7,7 @@
 defaults:
   - execute_schema
   - data: quickdraw
+  - expert: default
   - robot: sapien
   - _self_
 
@@ -14,7 +15,7 @@ sketch:
   category: wine bottle   # a Quick, Draw! category under data.root
   index: 0                # drawing index in the category file (file order), or entry of an ndjson sketch.file
   file: null              # the user's own sketch: .ndjson, .svg, .png, .jpg (relative to the working directory)
-policy: agent             # waypoint source: agent = the greedy trained agent; expert = the expert tracer's plan
+policy: agent             # waypoint source: agent = the greedy trained agent; expert = the closed-loop expert
 checkpoint: checkpoints/agent_dqn.pt   # the agent (relative to the repository root)
 max_moves: 150            # the agent's total_strokes (Table 2 / SketchEnv)
 waypoints: null           # a waypoints.json file replaces sketch + policy

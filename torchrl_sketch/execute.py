@@ -42,18 +42,32 @@ log = logging.getLogger(__name__)
 # ------------------------------------------------------------------------------ waypoint sources
 def agent_waypoints(drawing: Drawing, cfg: DictConfig) -> np.ndarray:
     """The greedy agent's pen positions while it redraws ``drawing`` for ``max_moves`` steps."""
-    from torchrl_sketch.envs import SketchEnv, run_episodes
     from torchrl_sketch.models import load_agent
 
-    references = build_references([drawing], [drawing.category], cv.CANVAS_SIZE)
-    env = SketchEnv(references, batch_size=1, pixel_strokes=cfg.max_moves, total_strokes=cfg.max_moves, seed=cfg.seed,
-                    device=cfg.device)
-    return run_episodes(env, load_agent(resolve_path(cfg.checkpoint), cfg.device)).waypoints[0].numpy()
+    return _episode_waypoints(drawing, cfg, lambda references: load_agent(resolve_path(cfg.checkpoint), cfg.device))
 
 
 def expert_waypoints(drawing: Drawing, cfg: DictConfig) -> np.ndarray:
-    """The expert pen plan: ``canvas.trace_waypoints`` of the reference, cut to ``max_moves`` moves."""
-    return cv.trace_waypoints(drawing_to_canvas(drawing, cv.CANVAS_SIZE))[: cfg.max_moves + 1]
+    """The closed-loop expert's pen positions while it redraws ``drawing``, up to its last pen-down move."""
+    from torchrl_sketch.training.expert import build_expert, expert_policy
+
+    def expert(references):
+        strokes = [drawing_to_canvas(drawing, cv.CANVAS_SIZE)]
+        return expert_policy(build_expert(references, strokes, cfg.max_moves, int(cfg.expert.min_gain)))
+
+    waypoints = _episode_waypoints(drawing, cfg, expert)
+    drawn = np.nonzero(waypoints[:, 2])[0]
+    return waypoints[: int(drawn[-1]) + 1] if len(drawn) else waypoints[:1]
+
+
+def _episode_waypoints(drawing: Drawing, cfg: DictConfig, make_policy) -> np.ndarray:
+    """One ``max_moves``-step episode of the policy ``make_policy(references)`` on ``drawing``, as waypoints."""
+    from torchrl_sketch.envs import SketchEnv, run_episodes
+
+    references = build_references([drawing], [drawing.category], cv.CANVAS_SIZE).to(cfg.device)
+    env = SketchEnv(references, batch_size=1, pixel_strokes=cfg.max_moves, total_strokes=cfg.max_moves, seed=cfg.seed,
+                    device=cfg.device)
+    return run_episodes(env, make_policy(references)).waypoints[0].numpy()
 
 
 # A policy maps the reference drawing and the run's config to waypoints (x, y, pen_down).
@@ -162,12 +176,13 @@ def reference_drawing(cfg: DictConfig) -> tuple[Drawing, str]:
 
 
 # ------------------------------------------------------------------------------------- the run
-def run(cfg: DictConfig, out_dir: str | Path) -> dict:
+def run(cfg: DictConfig, out_dir: str | Path, progress: Callable[[str], None] = lambda stage: None) -> dict:
     """Check the config, plan, solve, execute and write every output of one sketch into ``out_dir``.
 
     The function entry of ``python -m torchrl_sketch.execute``: ``cfg`` is a composed ``execute``
     config (``torchrl_sketch.config.compose_config("execute", overrides)``); returns the metrics that
-    ``out_dir/metrics.json`` holds.
+    ``out_dir/metrics.json`` holds. ``progress`` is told each stage as it begins: ``"planning"``,
+    ``"simulating"`` or ``"kinematics"``, ``"writing outputs"`` (the browser app's robot jobs show it).
     """
     from torchrl_sketch.robot import outputs
 
@@ -187,6 +202,7 @@ def run(cfg: DictConfig, out_dir: str | Path) -> dict:
         size, reference, source = cv.CANVAS_SIZE, rasterize(drawing, cv.CANVAS_SIZE), cfg.policy.value
         waypoints = POLICIES[source](drawing, cfg)
     log.info("sketch: %s, waypoints from %s (%d moves)", label, source, len(waypoints) - 1)
+    progress("planning")
     commanded = commanded_canvas(waypoints, size)
     arm = TeoArm(resolve_path(cfg.robot.urdf))
     start = time.perf_counter()
@@ -209,6 +225,7 @@ def run(cfg: DictConfig, out_dir: str | Path) -> dict:
         "ik_max_tilt_deg": float(ik.tilt_deg.max()),
         "ik_max_joint_step_deg": joint_step_deg,  # between neighbouring targets of the sketch (a branch flip shows here)
     }
+    progress("simulating" if sim_config is not None else "kinematics")
     if sim_config is not None:
         from torchrl_sketch.robot.scene import DrawingScene
         from torchrl_sketch.robot.tracking import execution_metrics
@@ -253,6 +270,7 @@ def run(cfg: DictConfig, out_dir: str | Path) -> dict:
 
     import imageio.v2 as imageio
 
+    progress("writing outputs")
     imageio.imwrite(out_dir / "executed_84.png", (255 * (1 - executed)).astype(np.uint8))
     imageio.imwrite(out_dir / f"executed_{image.shape[0]}.png", 255 - image)
     sketch_figure(out_dir / "waypoints.png", reference, commanded, waypoints, f"{label}: {source}")
