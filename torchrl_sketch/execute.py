@@ -132,8 +132,9 @@ def plan(waypoints: np.ndarray, gridmap: Gridmap, arm: TeoArm, ik: IKConfig, ret
          ) -> tuple[np.ndarray, np.ndarray, IKResult]:
     """Marker path (rows ``(x, y, on_board)``), its root-frame targets and the IK solution of all of them.
 
-    After the last waypoint the marker lifts in place and backs off ``retreat`` metres along the
-    board normal (``robot.gridmap.retreat``), leaving the finished drawing in view.
+    After the last waypoint the marker lifts in place, then backs off to ``retreat`` metres in front
+    of the board centre (``robot.gridmap.retreat``), leaving the finished drawing in view: in front of
+    the centre rather than of the last point, which may lie on the edge of the arm's reach.
     """
     states = pen_path(waypoints)
     if states[-1, 2]:
@@ -141,7 +142,7 @@ def plan(waypoints: np.ndarray, gridmap: Gridmap, arm: TeoArm, ik: IKConfig, ret
     targets = gridmap.targets(states)
     if retreat > 0:
         states = np.vstack([states, states[-1:]])
-        targets = np.vstack([targets, targets[-1] + retreat * gridmap.board.axes()[2]])
+        targets = np.vstack([targets, np.asarray(gridmap.board.centre) + retreat * gridmap.board.axes()[2]])
     result = solve_path(arm, torch.as_tensor(targets), torch.as_tensor(gridmap.approach), ik)
     return states, targets, result
 

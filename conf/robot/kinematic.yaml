@@ -23,7 +23,7 @@ board:
 gridmap:
   cell_size: 0.003   # l1, metres per canvas pixel: the 84 px canvas spans 0.252 m
   pen_lift: 0.02     # l2, marker lifted this far off the surface for pen-up moves
-  retreat: 0.10      # m: after the last stroke the marker lifts and backs off this far, leaving the drawing in view
+  retreat: 0.10      # m: after the last stroke the marker lifts and backs off this far in front of the board centre
 
 ik:
   max_tilt_deg: 20.0        # marker axis within this cone around the board normal (free inside)
