@@ -218,24 +218,27 @@ def test_official_flat_layout_is_found(quickdraw_root, tmp_path):
     ]
 
 
-def test_default_root_does_not_depend_on_the_working_directory(quickdraw_root, tmp_path, monkeypatch):
+def test_default_root_does_not_depend_on_the_working_directory(tmp_path, monkeypatch):
     monkeypatch.delenv("QUICKDRAW_ROOT", raising=False)
+    from_repo = default_data_root()
+    assert (from_repo / "simplified").is_dir()  # ../shared/data/quickdraw, or the packaged sample without it
     monkeypatch.chdir(tmp_path)
-    assert default_data_root() == quickdraw_root.resolve()
-    assert resolve_root(None) == quickdraw_root.resolve()
+    assert default_data_root() == from_repo
+    assert resolve_root(None) == from_repo
     monkeypatch.setenv("QUICKDRAW_ROOT", str(tmp_path))
     assert default_data_root() == tmp_path.resolve()
     with pytest.raises(FileNotFoundError, match="does-not-exist"):
         resolve_root(tmp_path / "does-not-exist")
 
 
-def test_config_composes_and_its_root_loads(quickdraw_root, monkeypatch):
+def test_config_composes_and_its_root_loads(monkeypatch):
     monkeypatch.delenv("QUICKDRAW_ROOT", raising=False)
     cfg = compose_config("train")
     assert tuple(cfg.data.train_categories) == PAPER_TRAIN_CATEGORIES
     assert tuple(cfg.data.test_categories) == PAPER_TEST_CATEGORIES
     assert (cfg.data.train_size, cfg.data.test_fraction, cfg.data.canvas_size) == (3000, 0.05, canvas.CANVAS_SIZE)
-    assert resolve_root(cfg.data.root) == quickdraw_root.resolve()
+    root = resolve_root(cfg.data.root)
+    assert root == default_data_root() and set(PAPER_CATEGORIES) <= set(available_categories(root))
 
 
 def test_loading_never_writes_into_the_data_root(quickdraw_root):
