@@ -119,7 +119,7 @@ def test_any_coordinate_range_is_fitted_to_the_same_redraw(server, flower):
     assert answer["waypoints"] == original["waypoints"] and answer["similarity"] == original["similarity"]
 
 
-def test_guesses_name_what_was_drawn(server):
+def test_guesses_name_what_was_drawn(quickdraw_root, server):
     named = 0
     for category, drawing in zip(PAPER_CATEGORIES, first_test_drawings(None, PAPER_CATEGORIES, per_category=1)):
         guesses = server.client.post("/api/classify", json=drawing_json(drawing)).json()["guesses"]
