@@ -39,7 +39,7 @@ def packed(images: np.ndarray) -> torch.Tensor:
 
 
 @pytest.fixture(scope="module")
-def trained(quickdraw_root, tmp_path_factory):
+def trained(quickdraw_root, tmp_path_factory):  # the default data root must hold the development data
     """A short real training run on 4 categories (~160 train sketches each)."""
     run_dir = tmp_path_factory.mktemp("classifier_run")
     cfg = classifier_config(
@@ -87,7 +87,8 @@ def test_short_training_clearly_beats_chance_and_writes_its_outputs(trained):
     assert stored["config"]["seed"] == 0
 
 
-def test_same_seed_trains_the_same_weights(quickdraw_root, tmp_path):
+@pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
+def test_same_seed_trains_the_same_weights(tmp_path):
     overrides = ("classifier.categories=[book,sun]", "classifier.max_per_category=30", "classifier.train.steps=4")
     overrides += ("threads=1",)
     weights = []

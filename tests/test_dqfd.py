@@ -121,7 +121,8 @@ def test_monte_carlo_returns_discount_to_the_episode_end():
 
 
 @pytest.mark.parametrize("target_update", [64, 96])
-def test_target_network_syncs_every_target_update_strokes(quickdraw_root, tmp_path, target_update):
+@pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
+def test_target_network_syncs_every_target_update_strokes(tmp_path, target_update):
     cfg = compose_config("train", ["+experiment=smoke", f"dqn.target_update={target_update}", "logger.backend=null"])
     path = run_dqn(cfg, tmp_path, None, compose_path(cfg.stages.classifier))
     state = load_checkpoint(path)

@@ -260,7 +260,8 @@ def test_gymnasium_env_passes_the_checker_and_terminates():
     assert info["similarity"] == pytest.approx(1 - ((generated - reference) ** 2).sum() / reference.sum())
 
 
-def test_gymnasium_default_loads_the_paper_categories(quickdraw_root):
+@pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
+def test_gymnasium_default_loads_the_paper_categories():
     env = gymnasium.make(GYM_ID, train_size=8)
     references = env.unwrapped.env.references
     assert sorted(references["category"].tolist()) == list(range(8))

@@ -313,7 +313,8 @@ def test_episode_defaults_agree_with_the_configs(references):
     assert defaults["train_size"] == cfg.data.train_size and defaults["test_fraction"] == cfg.data.test_fraction
 
 
-def test_docs_example_trains_on_make_vec(quickdraw_root, monkeypatch, capsys):
+@pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
+def test_docs_example_trains_on_make_vec(monkeypatch, capsys):
     """``docs/cleanrl_dqn_vector.py`` runs as a script: episodes end, gradient steps run, SPS is logged."""
     monkeypatch.setattr(sys, "argv", [
         "cleanrl_dqn_vector.py", "--num-envs", "8", "--total-steps", "512", "--learning-starts", "256",

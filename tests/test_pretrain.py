@@ -78,7 +78,8 @@ def _config(tmp_path: Path, *overrides: str):
     ])
 
 
-def test_short_pretraining_lowers_the_loss_and_beats_chance(quickdraw_root, tmp_path):
+@pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
+def test_short_pretraining_lowers_the_loss_and_beats_chance(tmp_path):
     cfg = _config(tmp_path, "pretrain.epochs=250", "pretrain.eval.interval=250", "pretrain.checkpoint_interval=100")
     path = run_pretraining(cfg, tmp_path)
     assert path == tmp_path / FINAL_CHECKPOINT and path.is_file()
@@ -96,7 +97,8 @@ def test_short_pretraining_lowers_the_loss_and_beats_chance(quickdraw_root, tmp_
     assert all(torch.equal(a, b) for a, b in zip(actor.parameters(), qnet.parameters()))
 
 
-def test_resumed_run_ends_with_the_weights_of_an_uninterrupted_run(quickdraw_root, tmp_path):
+@pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
+def test_resumed_run_ends_with_the_weights_of_an_uninterrupted_run(tmp_path):
     common = (
         "pretrain.epochs=12",
         "pretrain.refresh_every=5",

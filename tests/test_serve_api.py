@@ -119,7 +119,8 @@ def test_any_coordinate_range_is_fitted_to_the_same_redraw(server, flower):
     assert answer["waypoints"] == original["waypoints"] and answer["similarity"] == original["similarity"]
 
 
-def test_guesses_name_what_was_drawn(quickdraw_root, server):
+@pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
+def test_guesses_name_what_was_drawn(server):
     named = 0
     for category, drawing in zip(PAPER_CATEGORIES, first_test_drawings(None, PAPER_CATEGORIES, per_category=1)):
         guesses = server.client.post("/api/classify", json=drawing_json(drawing)).json()["guesses"]

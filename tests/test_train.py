@@ -86,7 +86,8 @@ def run_train(run_dir: Path, *overrides: str, **popen) -> subprocess.Popen:
                             env={**os.environ, "PYTHONUNBUFFERED": "1"}, **popen)
 
 
-def test_smoke_experiment_trains_checkpoints_and_evaluates(quickdraw_root, tmp_path):
+@pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
+def test_smoke_experiment_trains_checkpoints_and_evaluates(tmp_path):
     process = run_train(tmp_path)
     output, _ = process.communicate(timeout=600)
     assert process.returncode == 0, output
@@ -105,7 +106,8 @@ def test_smoke_experiment_trains_checkpoints_and_evaluates(quickdraw_root, tmp_p
     assert len(losses) == 256 // 32
 
 
-def test_killed_run_resumes_from_its_last_checkpoint_with_the_same_step_count(quickdraw_root, tmp_path):
+@pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
+def test_killed_run_resumes_from_its_last_checkpoint_with_the_same_step_count(tmp_path):
     overrides = ("dqn.max_total_strokes=2048", "dqn.checkpoint_interval=8", "stages.evaluate=false")
     process = run_train(tmp_path, *overrides, start_new_session=True)
     checkpoint = tmp_path / "checkpoints" / "dqn_last.pt"
@@ -130,7 +132,8 @@ def test_killed_run_resumes_from_its_last_checkpoint_with_the_same_step_count(qu
     assert "resume=true" not in info["earlier"][0]["command"], "the interrupted run's provenance is kept"
 
 
-def test_same_seed_gives_the_same_agent(quickdraw_root, tmp_path):
+@pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
+def test_same_seed_gives_the_same_agent(tmp_path):
     def trained_actor(run_dir: Path, seed: int) -> dict:
         process = run_train(run_dir, f"seed={seed}", "stages.evaluate=false")
         output, _ = process.communicate(timeout=600)
@@ -142,7 +145,8 @@ def test_same_seed_gives_the_same_agent(quickdraw_root, tmp_path):
     assert not all(torch.equal(first[key], other[key]) for key in first)
 
 
-def test_smoke_pipeline_with_dagger_and_every_dqfd_switch(quickdraw_root, tmp_path):
+@pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
+def test_smoke_pipeline_with_dagger_and_every_dqfd_switch(tmp_path):
     """The shipped recipe's pieces end to end at toy size: DAgger pre-training, calibration, margin, demonstrations."""
     process = run_train(tmp_path, "pretrain.source=dagger", "pretrain.dagger.iterations=2",
                         "pretrain.dagger.rollouts_per_iteration=4", "model.local_reference=true", "model.remaining_ink=true",
