@@ -3,8 +3,8 @@
 #   python -m torchrl_sketch.train +experiment=shipped
 # Beyond the paper: the network also sees the reference patch, the remaining ink and the time left;
 # pre-training is DAgger with the closed-loop expert; Double-DQN keeps DQfD's large-margin loss on the
-# expert's action, n-step returns and a share of demonstrations, after calibrating the Q-head to the
-# expert's returns. Table 2's episode, reward, gamma, epsilon, replay size, batch and target period stay.
+# expert's action and a share of demonstrations, after calibrating the Q-head to the expert's returns.
+# Table 2's episode, reward, gamma, epsilon, replay size, batch and target period stay.
 threads: 2
 stages:
   classifier: checkpoints/classifier_paper13.pt
@@ -34,10 +34,10 @@ pretrain:
     dataset_cap: 1200000
 dqn:
   bf16: true
-  max_total_strokes: 100000
+  max_total_strokes: 40000  # the greedy similarity had levelled off by 20e3-40e3 strokes (README, Ablations)
   updates_per_batch: 32     # one update per 4 strokes
   warmup_frames: 2000
-  n_steps: 3
+  n_steps: 1                # 3-step returns held the start but gained less (README, Ablations)
   loss_function: smooth_l1  # Huber TD error: bounded gradients while the values are still being learnt
   margin:
     weight: 10.0            # the imitation term dominates: TD alone re-ranks actions it cannot yet value
