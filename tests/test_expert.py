@@ -84,8 +84,10 @@ def test_expert_finishes_what_an_agent_half_drew(bank):
     assert (half["step_count"] == 50).all() and torch.equal(half["canvas"], same_half["canvas"])
     agent_alone = _episode(agent_env, agent, half, TOTAL - 50)["next", "similarity"][:, -1, 0]
     final = _episode(expert_env, expert_policy(expert), same_half, TOTAL - 50)["next"][:, -1]
-    assert (final["similarity"][:, 0] >= agent_alone - 1e-6).all()
-    assert final["similarity"].mean() > agent_alone.mean() and final["similarity"].mean() >= 0.95  # wrong ink stays
+    # The expert only adds reference ink: it never lowers what the agent had reached, and it ends
+    # above the agent's own continuation on average (the agent's wrong ink stays).
+    assert (final["similarity"][:, 0] >= half["similarity"][:, 0] - 1e-6).all()
+    assert final["similarity"].mean() > agent_alone.mean() and final["similarity"].mean() >= 0.95
     # Where the budget allows, nothing the expert would still draw is left.
     fits = torch.tensor([plan_length(item) <= 60 for item in strokes])
     assert fits.any()

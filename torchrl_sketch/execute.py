@@ -259,7 +259,7 @@ def run(cfg: DictConfig, out_dir: str | Path, progress: Callable[[str], None] = 
         from torchrl_sketch.robot.scene import rasterize_ink, rasterize_ink_image
 
         ink = kinematic_ink(reached, gridmap, cfg.robot.ink_threshold)
-        executed, image = rasterize_ink(ink, size), rasterize_ink_image(ink, size, cfg.robot.image_size)
+        executed, image = rasterize_ink(ink, size, tolerance=0.0), rasterize_ink_image(ink, size, cfg.robot.image_size)
     executed_t, reference_t, commanded_t = (torch.from_numpy(a) for a in (executed, reference, commanded))
     metrics.update(
         similarity_to_reference=float(cv.similarity(executed_t, reference_t)),

@@ -7,7 +7,7 @@ arithmetic on plain tensors (streams expanded by hand, targets written out):
 * ``supervised``: the paper's network on compact observations + cross-entropy (pre-training);
 * ``double_dqn``: the paper's network + TorchRL's ``DQNLoss(double_dqn=True)`` (``+experiment=paper``);
 * ``recipe``: the ``+experiment=shipped`` update: its network (reference patch, remaining ink, time
-  features), :class:`~torchrl_sketch.training.dqfd.DQfDLoss` on n-step returns with the margin term,
+  features), :class:`~torchrl_sketch.training.dqfd.DQfDLoss` on its ``dqn.n_steps`` returns with the margin term,
   the batch drawn from the agent's and the demonstrations' buffers.
 
 ``pipeline / bare`` is the price of the TorchRL/TensorDict plumbing. The machine is shared and its

@@ -463,11 +463,14 @@ def rasterize_ink(strokes: list[np.ndarray], canvas_size: int, tolerance: float 
     Each polyline is simplified (Douglas-Peucker, ``tolerance`` pixels, under half a pixel) to its
     corners, which are rounded to pixels and drawn with :func:`torchrl_sketch.canvas.rasterize_strokes`:
     a straight pen move is inked exactly as the canvas draws it, while deviations larger than the
-    tolerance stay visible.
+    tolerance stay visible. ``tolerance=0`` keeps every point, for tips sampled once per move (the
+    kinematic robot): merging collinear moves into one line would ink other pixels than the moves do.
     """
     corners = []
     for stroke in strokes:
-        points = cv2.approxPolyDP(np.asarray(stroke, np.float32).reshape(-1, 1, 2), tolerance, False).reshape(-1, 2)
+        points = np.asarray(stroke, np.float32).reshape(-1, 2)
+        if tolerance > 0:
+            points = cv2.approxPolyDP(points.reshape(-1, 1, 2), tolerance, False).reshape(-1, 2)
         corners.append(np.clip(np.floor(points.astype(np.float64) + 0.5).astype(np.int64), 0, canvas_size - 1))
     return cv.rasterize_strokes(corners, canvas_size)
 
