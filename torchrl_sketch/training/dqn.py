@@ -109,9 +109,7 @@ def demonstrations(cfg: DictConfig, expert: SketchExpert, env: SketchEnv, genera
     """Expert episodes ``[E, T]`` in the training environment (Theta rewards included), with ``"expert_action"``."""
     count = int(cfg.dqn.demonstrations.episodes)
     indices = torch.randint(len(env.references), (count,), generator=generator)
-    demo_env = SketchEnv(env.references, batch_size=count, device=env.device, pixel_strokes=env.pixel_strokes,
-                         total_strokes=env.total_strokes, theta=env.theta, similarity_scale=env.similarity_scale,
-                         step_penalty=env.step_penalty, slow_threshold=env.slow_threshold)
+    demo_env = make_env(cfg, env.references, env.theta, env.device, int(cfg.seed), count)
     start = demo_env.reset(TensorDict(reference_index=indices.to(env.device), batch_size=[count], device=env.device))
     episodes = demo_env.rollout(env.total_strokes, expert_policy(expert), auto_reset=False, tensordict=start)
     episodes["expert_action"] = episodes["action"]
@@ -146,8 +144,10 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
     demo_share = round(float(dqn.demonstrations.share) * int(dqn.batch_size))
     generator = torch.Generator().manual_seed(int(cfg.seed))
     logger = make_logger(cfg, run_dir, "dqn")
+    resuming = bool(cfg.resume) and checkpoint_path.is_file()
+    calibrate = bool(dqn.calibration.enabled) and not resuming  # a resumed Q-head is calibrated already
     demo_buffer = None
-    if expert is not None and (demo_share > 0 or dqn.calibration.enabled):
+    if expert is not None and (demo_share > 0 or calibrate):
         episodes = demonstrations(cfg, expert, env, generator)
         if demo_share > 0:
             demo_buffer = make_replay_buffer(cfg, episodes.numel(), device)
@@ -155,7 +155,7 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
 
     # ---- resume, or calibrate the Q-head before the first TD step
     frames, updates, syncs, history = 0, 0, 0, []
-    if cfg.resume and checkpoint_path.is_file():
+    if resuming:
         state = load_checkpoint(checkpoint_path, device)
         loss_module.load_state_dict(state["loss"])
         optimizer.load_state_dict(state["optimizer"])
@@ -165,7 +165,7 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
         generator.set_state(state["generator"])
         print(f"resumed {checkpoint_path} at {frames} frames, {updates} updates")
     else:
-        if dqn.calibration.enabled:
+        if calibrate:
             returns = monte_carlo_returns(episodes["next", "reward"].squeeze(-1), float(dqn.gamma)).reshape(-1)
             log_metrics(logger, calibrate_value_offset(actor.module[0].module, episodes.reshape(-1), returns,
                                                        float(dqn.calibration.ridge)), 0)
