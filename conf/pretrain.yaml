@@ -12,6 +12,7 @@ defaults:
 seed: 0
 device: cpu          # cpu | cuda
 threads: 2           # torch.set_num_threads of the learner
+precision: auto      # auto | fp32 | bf16: bf16 autocast only where the hardware has native bf16 (torchrl_sketch/precision.py)
 resume: false        # true: continue this run directory's last complete checkpoint (set hydra.run.dir)
 
 logger:

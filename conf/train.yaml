@@ -15,6 +15,7 @@ defaults:
 seed: 0
 device: cpu          # cpu | cuda: where the batched environment, the networks and the replay buffer live
 threads: 2           # torch threads of the learner (the collector's env runs with 1)
+precision: auto      # auto | fp32 | bf16: bf16 autocast only where the hardware has native bf16 (torchrl_sketch/precision.py)
 resume: false        # true: continue this run directory's last complete checkpoint (set hydra.run.dir)
 
 # Which stages run, and what each reuses. A path skips that stage and loads the checkpoint instead.

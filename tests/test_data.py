@@ -236,7 +236,8 @@ def test_config_composes_and_its_root_loads(monkeypatch):
     cfg = compose_config("train")
     assert tuple(cfg.data.train_categories) == PAPER_TRAIN_CATEGORIES
     assert tuple(cfg.data.test_categories) == PAPER_TEST_CATEGORIES
-    assert (cfg.data.train_size, cfg.data.test_fraction, cfg.data.canvas_size) == (3000, 0.05, canvas.CANVAS_SIZE)
+    assert (cfg.data.train_size, cfg.data.test_fraction, cfg.data.val_fraction) == (2800, 0.05, 0.05)
+    assert cfg.data.canvas_size == canvas.CANVAS_SIZE
     root = resolve_root(cfg.data.root)
     assert root == default_data_root() and set(PAPER_CATEGORIES) <= set(available_categories(root))
 

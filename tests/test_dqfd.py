@@ -14,7 +14,13 @@ from torchrl_sketch.models import QNetwork, SketchQNetwork, make_qvalue_actor
 from torchrl_sketch.models.qnet import OBSERVATION_KEYS
 from torchrl_sketch.runs import load_checkpoint
 from torchrl_sketch.training.dagger import AggregatedDataset, dagger_rollout
-from torchrl_sketch.training.dqfd import DQfDLoss, calibrate_value_offset, large_margin_loss, monte_carlo_returns
+from torchrl_sketch.training.dqfd import (
+    DQfDLoss,
+    calibrate_value_offset,
+    large_margin_loss,
+    large_margin_terms,
+    monte_carlo_returns,
+)
 from torchrl_sketch.training.dqn import run_dqn
 from torchrl_sketch.training.expert import EXPERT_IN_KEYS, build_expert, expert_policy
 
@@ -79,9 +85,9 @@ def test_margin_loss_and_n_step_target_match_a_hand_computation(sketches):
     torch.manual_seed(0)
     env = SketchEnv(references, 4, pixel_strokes=30, total_strokes=30, seed=0)
     actor = make_qvalue_actor()
-    gamma, n_steps, margin, weight = 0.9, 3, 0.8, 0.5
-    loss_module = DQfDLoss(actor, gamma=gamma, n_steps=n_steps, margin=margin, margin_weight=weight,
-                           loss_function="l2", action_space=env.action_spec)
+    gamma, n_steps, margin = 0.9, 3, 0.8
+    loss_module = DQfDLoss(actor, gamma=gamma, n_steps=n_steps, margin=margin, loss_function="l2",
+                           action_space=env.action_spec)
     with torch.no_grad():
         loss_module.target_value_network_params.apply(lambda p: p.add_(0.05 * torch.randn_like(p)))
 
@@ -91,6 +97,10 @@ def test_margin_loss_and_n_step_target_match_a_hand_computation(sketches):
     td["next", "reward"] = torch.tensor([[1.0], [-0.5], [0.25], [2.0]])  # an n-step discounted sum
     td["next", "terminated"] = td["next", "done"] = torch.tensor([[False], [True], [False], [False]])
     td["expert_action"] = torch.tensor([3, 7, 150, 241])
+    # Two demonstrations (weight 0.5), an agent transition whose margin is annealed away (0) and one
+    # without an expert label (-1, weight 0): DQfD's margin lands on the demonstrations only.
+    weights = torch.tensor([0.5, 0.0, 0.5, 0.0])
+    td["margin_weight"] = weights
 
     with torch.no_grad():
         q = actor(td.clone())["action_value"]
@@ -106,10 +116,22 @@ def test_margin_loss_and_n_step_target_match_a_hand_computation(sketches):
         - float(q[i, td["expert_action"][i]])
         for i in range(4)
     ])
+    weighted = (weights * margins).mean()
+    assert margins[1] > 0, "the unweighted sample would have paid a margin"
     out = loss_module(td)
     assert out["loss_td"].item() == pytest.approx(td_loss.item(), rel=1e-4)
-    assert out["loss_margin"].item() == pytest.approx(margins.mean().item(), rel=1e-4)
-    assert out["loss"].item() == pytest.approx(td_loss.item() + weight * margins.mean().item(), rel=1e-4)
+    assert out["loss_margin"].item() == pytest.approx(weighted.item(), rel=1e-4)
+    assert out["loss"].item() == pytest.approx(td_loss.item() + weighted.item(), rel=1e-4)
+
+    # Zero weight on every non-demonstration sample: their Q-values get no margin gradient at all.
+    td["expert_action"] = torch.tensor([3, -1, 150, -1])
+    q_grad = torch.zeros(4, canvas.NUM_ACTIONS, requires_grad=True)
+    terms = large_margin_terms(q_grad + q, td["expert_action"], margin)
+    assert terms[1].item() == 0.0 and terms[3].item() == 0.0, "no label, no margin term"
+    (weights * terms).mean().backward()
+    assert q_grad.grad[[1, 3]].abs().sum().item() == 0.0 and q_grad.grad[[0, 2]].abs().sum().item() > 0
+    without = loss_module(td.exclude("margin_weight"))
+    assert "loss_margin" not in without.keys() and without["loss"].item() == pytest.approx(td_loss.item(), rel=1e-4)
     leading = torch.zeros(1, 5)
     leading[0, 2] = margin
     assert large_margin_loss(leading, torch.tensor([2]), margin).item() == 0.0, "a lead of the margin costs nothing"

@@ -311,6 +311,7 @@ def test_episode_defaults_agree_with_the_configs(references):
     assert defaults["similarity_scale"] == cfg.env.similarity_scale and defaults["step_penalty"] == cfg.env.step_penalty
     assert defaults["slow_threshold"] == cfg.env.slow_threshold and defaults["canvas_size"] == cfg.env.canvas_size
     assert defaults["train_size"] == cfg.data.train_size and defaults["test_fraction"] == cfg.data.test_fraction
+    assert defaults["val_fraction"] == cfg.data.val_fraction
 
 
 @pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data

@@ -43,7 +43,7 @@ def test_paper_experiment_holds_table_2():
     assert (cfg.pretrain.epochs, cfg.pretrain.max_strokes, cfg.pretrain.lr, cfg.pretrain.batch_size) == (60_000, 100, 1e-5, 128)
     assert cfg.pretrain.total_strokes == 100
     assert (cfg.dqn.target_update, cfg.dqn.epsilon, cfg.dqn.pixel_strokes, cfg.dqn.total_strokes) == (10_000, 0.1, 100, 150)
-    assert (cfg.dqn.max_total_strokes, cfg.optim.lr, cfg.dqn.loss_function, cfg.data.train_size) == (150_000, 1e-6, "l2", 3000)
+    assert (cfg.dqn.max_total_strokes, cfg.optim.lr, cfg.dqn.loss_function, cfg.data.train_size) == (150_000, 1e-6, "l2", 2800)
     assert (cfg.env.similarity_scale, cfg.env.step_penalty) == (1000.0, 0.02)
 
 

@@ -47,6 +47,14 @@ class LossFunction(str, Enum):
     smooth_l1 = "smooth_l1"
 
 
+class Precision(str, Enum):
+    """Number format of the networks in training (torchrl_sketch/precision.py)."""
+
+    auto = "auto"  # bf16 autocast where the hardware has native bf16, else fp32
+    fp32 = "fp32"
+    bf16 = "bf16"
+
+
 class LoggerBackend(str, Enum):
     """TorchRL logger behind the metrics (``logger.backend=null``: none)."""
 
@@ -61,6 +69,7 @@ class DataConfig:
     train_categories: list[str] = MISSING
     test_categories: list[str] = MISSING
     test_fraction: float = MISSING
+    val_fraction: float = MISSING
     train_size: int = MISSING
     seed: int = MISSING
     limit_per_category: Optional[int] = MISSING
@@ -168,7 +177,6 @@ class PretrainConfig:
     references_per_refresh: int = MISSING
     refresh_every: int = MISSING
     style: StrokeStyleConfig = MISSING
-    bf16: bool = MISSING
     log_interval: int = MISSING
     checkpoint_interval: int = MISSING
     progress: bool = MISSING
@@ -184,6 +192,8 @@ class ExpertConfig:
 @dataclass
 class MarginConfig:
     weight: float = MISSING
+    agent_weight: float = MISSING
+    agent_weight_end: float = MISSING
     margin: float = MISSING
 
 
@@ -203,6 +213,7 @@ class CalibrationConfig:
 class DQNEvalConfig:
     interval: int = MISSING
     sketches_per_category: int = MISSING
+    keep_best: bool = MISSING
 
 
 @dataclass
@@ -222,7 +233,6 @@ class DQNConfig:
     margin: MarginConfig = MISSING
     demonstrations: DemonstrationsConfig = MISSING
     calibration: CalibrationConfig = MISSING
-    bf16: bool = MISSING
     checkpoint_interval: int = MISSING
     eval: DQNEvalConfig = MISSING
 
@@ -289,6 +299,7 @@ class PretrainRoot(RunConfig):
     expert: ExpertConfig = MISSING
     pretrain: PretrainConfig = MISSING
     dqn: DQNConfig = MISSING
+    precision: Precision = MISSING
     resume: bool = MISSING
     logger: LoggerConfig = MISSING
 
@@ -445,13 +456,14 @@ POSITIVE = (
     "jobs.keep",
 )
 NON_NEGATIVE = (
-    "data.margin", "dqn.warmup_frames", "dqn.margin.weight", "dqn.margin.margin", "dqn.calibration.ridge",
+    "data.margin", "dqn.warmup_frames", "dqn.margin.weight", "dqn.margin.agent_weight",
+    "dqn.margin.agent_weight_end", "dqn.margin.margin", "dqn.calibration.ridge",
     "env.step_penalty", "env.pixel_strokes", "dqn.pixel_strokes", "collector.init_random_frames",
     "collector.num_workers", "classifier.train.weight_decay", "classifier.augment.max_shift",
     "pretrain.style.long_move_bias", "batching.quiet_ms", "batching.max_wait_ms",
 )
 PROBABILITIES = (
-    "data.test_fraction", "dqn.gamma", "dqn.epsilon", "dqn.demonstrations.share", "classifier.test_fraction", "classifier.model.dropout",
+    "data.test_fraction", "data.val_fraction", "dqn.gamma", "dqn.epsilon", "dqn.demonstrations.share", "classifier.test_fraction", "classifier.model.dropout",
     "classifier.augment.truncate_prob", "classifier.augment.stroke_prefix_prob", "classifier.augment.empty_prob",
     "classifier.eval.prefix_fraction", "pretrain.style.lift_probability", "pretrain.style.turn_probability",
     "pretrain.dagger.beta_start", "pretrain.dagger.beta_decay",

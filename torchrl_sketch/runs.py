@@ -61,15 +61,20 @@ def start_run(cfg, run_dir: Path) -> Path:
     """
     from torchrl_sketch.config import to_container, validate
 
+    from torchrl_sketch.precision import config_precision
+
     validate(cfg)
     torch.set_num_threads(int(cfg.threads))
     seed_everything(int(cfg.seed))
-    record_run(Path(run_dir), to_container(cfg), int(cfg.seed))
+    precision = config_precision(cfg) if "precision" in cfg else None
+    record_run(Path(run_dir), to_container(cfg), int(cfg.seed), precision)
+    if precision is not None:
+        print(f"precision: {precision['chosen']} ({precision['reason']})")
     return Path(run_dir)
 
 
-def record_run(run_dir: Path, config: dict[str, Any], seed: int) -> dict[str, Any]:
-    """Write ``run_info.json`` (config, seed, versions, commit, command line) into ``run_dir``.
+def record_run(run_dir: Path, config: dict[str, Any], seed: int, precision: dict[str, str] | None = None) -> dict[str, Any]:
+    """Write ``run_info.json`` (config, seed, versions, commit, command line, precision) into ``run_dir``.
 
     A run directory used again (``resume=true``) keeps what produced its earlier parts: the info
     already there moves, newest first, into the ``"earlier"`` list of the new one.
@@ -86,6 +91,7 @@ def record_run(run_dir: Path, config: dict[str, Any], seed: int) -> dict[str, An
         "versions": package_versions(),
         "git": git_commit(),
         "torch_threads": torch.get_num_threads(),
+        "precision": precision,
         "config": config,
         "earlier": earlier,
     }

@@ -8,13 +8,17 @@ defaults:
 root: null
 train_categories: [book, hammer, chair, fan, mountain, flower, bus, whale]
 test_categories: [wine bottle, dog, triangle, sun, The Mona Lisa]
-# Fraction of each train category held out for testing, chosen by a SHA-256 hash of key_id.
-# 5% keeps Table 2's 3000 train sketches within the 400-per-category development subset
-# (~20 test sketches per train category there; thousands with the full files).
+# Fractions of every category held out for testing and for validation, chosen by a SHA-256 hash of
+# key_id at opposite ends of the hash range (torchrl_sketch/data/splits.py): ~20 test and ~20 validation
+# sketches per category in the 400-per-category development subset, thousands with the full files.
+# Everything decided while training (periodic evaluations, the best checkpoint, ablations) reads the
+# validation split; Table 3 reads the test split once.
 test_fraction: 0.05
-# Table 2's train dataset size, balanced over the train categories (a category that runs short
-# is filled up by the others).
-train_size: 3000
+val_fraction: 0.05
+# Train dataset size, balanced over the train categories (a category that runs short is filled up by
+# the others). Table 2 gives 3000; with 5% + 5% held out, the 400-per-category development subset holds
+# 2872 train drawings of the 8 train categories, so 2800 here (data.train_size=3000 with the full files).
+train_size: 2800
 # Picks which train-split drawings form the train set.
 seed: 0
 # Drawings read per category for evaluation (null: the whole file).

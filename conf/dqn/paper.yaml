@@ -14,15 +14,17 @@ target_update: 10000        # hard target update every 10e3 strokes (environment
 warmup_frames: 0            # transitions collected before the first update (the paper gives none)
 loss_function: l2           # mean squared TD error
 updates_per_batch: 128      # gradient updates per collector batch: one update per collected transition
-bf16: false                 # run the Q-network under bfloat16 autocast (see python -m torchrl_sketch.bench learner)
 checkpoint_interval: 2000   # gradient updates between atomic checkpoints
 eval:                       # greedy redraws of evaluation sketches during training (the learning curve)
   interval: 10000           # strokes between evaluations (and at the start and the end)
-  sketches_per_category: 8  # first test sketches per paper category (a subset of Table 3's)
+  sketches_per_category: 8  # first validation sketches per paper category (data.val_fraction)
+  keep_best: false          # true: the agent is the checkpoint with the best validation similarity (dqn_best.pt)
 # DQfD (Hester et al. 2018; torchrl_sketch/training/dqfd.py), beyond the paper: all off here.
 n_steps: 1                  # n-step returns (TorchRL's MultiStepTransform in the replay buffer)
-margin:
-  weight: 0.0               # weight of the large-margin loss on the expert's action in every sampled state
+margin:                     # large-margin loss on the expert's action (DQfD's J_E)
+  weight: 0.0               # on demonstration samples
+  agent_weight: 0.0         # on the agent's own transitions (labelled by the expert as collected), at the start,
+  agent_weight_end: 0.0     # annealed linearly to this by max_total_strokes (0: TD alone decides in the end)
   margin: 0.8               # l(a_E, a) for a != a_E
 demonstrations:
   share: 0.0                # share of every batch drawn from the expert's own transitions

@@ -3,6 +3,7 @@
 # Double-DQN with the classifier reward, then Table 3. Every value the result depends on is pinned
 # here, so a change of a group default never changes "paper". Decisions the paper leaves open are
 # the README's (canvas geometry, line model, similarity, reward phases, what an epoch is).
+precision: auto            # bf16 autocast where the hardware has native bf16, else fp32
 stages:
   classifier: checkpoints/classifier_paper13.pt   # Theta (Quick, Stat!'s classifier is not published)
   pretrain: null
@@ -10,7 +11,7 @@ stages:
   evaluate: true
 data:
   canvas_size: 84
-  train_size: 3000
+  train_size: 2800          # Table 2: 3000; the development subset holds 2872 once test and validation are out
   train_categories: [book, hammer, chair, fan, mountain, flower, bus, whale]
   test_categories: [wine bottle, dog, triangle, sun, The Mona Lisa]
 env:

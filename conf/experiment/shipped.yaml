@@ -6,6 +6,7 @@
 # expert's action and a share of demonstrations, after calibrating the Q-head to the expert's returns.
 # Table 2's episode, reward, gamma, epsilon, replay size, batch and target period stay.
 threads: 2
+precision: auto
 stages:
   classifier: checkpoints/classifier_paper13.pt
   pretrain: null
@@ -22,7 +23,6 @@ pretrain:
   epochs: 40000
   lr: 3.0e-4
   lr_end: 3.0e-5
-  bf16: true
   total_strokes: 150        # evaluate in the Double-DQN episode
   eval:
     interval: 5000
@@ -33,14 +33,15 @@ pretrain:
     beta_decay: 0.5
     dataset_cap: 1200000
 dqn:
-  bf16: true
-  max_total_strokes: 40000  # the greedy similarity had levelled off by 20e3-40e3 strokes (README, Ablations)
-  updates_per_batch: 32     # one update per 4 strokes
+  max_total_strokes: 150000 # Table 2's 15e4 strokes
+  updates_per_batch: 16     # one update per 8 strokes
   warmup_frames: 2000
   n_steps: 1                # 3-step returns held the start but gained less (README, Ablations)
   loss_function: smooth_l1  # Huber TD error: bounded gradients while the values are still being learnt
   margin:
-    weight: 10.0            # the imitation term dominates: TD alone re-ranks actions it cannot yet value
+    weight: 10.0            # DQfD's large-margin loss on the demonstrations, all along
+    agent_weight: 10.0      # on the agent's own transitions labelled by the expert: DAgger's labels at first,
+    agent_weight_end: 0.0   # annealed away, so TD decides in the end where the returns disagree with the expert
     margin: 0.8
   demonstrations:
     share: 0.25
@@ -48,6 +49,8 @@ dqn:
   calibration:
     enabled: true
   eval:
-    interval: 20000
+    interval: 10000
+    sketches_per_category: 16   # validation sketches
+    keep_best: true             # the agent is the best validation checkpoint
 # optim.lr stays Table 2's 1e-6: at 1e-5 the similarity of the greedy agent fell from 87% to 80% within
 # 80e3 strokes (TD re-ranks actions faster than the margin term can hold them).

@@ -2,6 +2,7 @@
 # The whole pipeline at toy size (pre-training, Double-DQN, evaluation): finishes in about a minute
 # on 2 CPU cores. Only sizes change; the algorithm and its other settings stay the paper's.
 threads: 1
+precision: auto
 data:
   train_size: 16
 pretrain:

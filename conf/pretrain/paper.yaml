@@ -16,7 +16,6 @@ style:                      # what random references look like (torchrl_sketch.t
   lift_probability: 0.05    # per pen-down move: lift the pen and jump to a random point
   turn_probability: 0.3     # per pen-down move: new direction instead of repeating the last move
   long_move_bias: 2.0       # new moves drawn with weight max(|dx|, |dy|) ** long_move_bias
-bf16: false                 # run the network under bfloat16 autocast
 log_interval: 100           # epochs between train/* metric rows
 checkpoint_interval: 1000   # epochs between atomic resumable checkpoints
 progress: true              # tqdm progress bar

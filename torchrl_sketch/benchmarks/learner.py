@@ -29,6 +29,7 @@ from torchrl.objectives import DQNLoss
 from torchrl_sketch.config import compose_config
 from torchrl_sketch.envs.observation import expand_observation, time_features
 from torchrl_sketch.models.qnet import OBSERVATION_KEYS, QNetwork, SketchQNetwork, make_qnetwork, make_qvalue_actor
+from torchrl_sketch.precision import resolve_precision, use_bf16
 from torchrl_sketch.training.dqfd import DQfDLoss, large_margin_loss
 from torchrl_sketch.training.pretrain import stroke_style
 from torchrl_sketch.training.random_strokes import random_stroke_samples
@@ -113,8 +114,10 @@ def _double_dqn(sample: TensorDict, qnet_factory, bf16: bool, gamma: float, n_st
         loss_module = DQNLoss(actor, double_dqn=True, delay_value=True, loss_function="l2", action_space="categorical")
         loss_module.make_value_estimator(gamma=gamma)
     else:
-        loss_module = DQfDLoss(actor, gamma=gamma, n_steps=n_steps, margin=margin, margin_weight=margin_weight,
-                               loss_function="l2", action_space="categorical")
+        loss_module = DQfDLoss(actor, gamma=gamma, n_steps=n_steps, margin=margin, loss_function="l2",
+                               action_space="categorical")
+        if margin_weight:
+            sample = sample.clone(False).set("margin_weight", torch.full(sample.shape, float(margin_weight)))
     opt = _optimiser(loss_module.parameters(), 1e-6)
     bare_net, target_net = qnet_factory(), qnet_factory().requires_grad_(False)
     bare_net.load_state_dict(actor.module[0].module.qnet.state_dict())
@@ -160,10 +163,10 @@ def _closures(step: str, sample: TensorDict) -> dict[str, object]:
             closures.update(_named(f"double_dqn {dtype}", _double_dqn(sample, QNetwork, dtype == "bf16", gamma)))
     else:
         shipped = compose_config("train", ["+experiment=shipped"])
-        dqn = shipped.dqn
+        dqn, bf16 = shipped.dqn, use_bf16(shipped)
         factory = lambda: make_qnetwork(shipped.model, shipped.env)  # noqa: E731
-        closures.update(_named(f"recipe {'bf16' if dqn.bf16 else 'fp32'}", _double_dqn(
-            sample, factory, bool(dqn.bf16), float(dqn.gamma), int(dqn.n_steps), float(dqn.margin.margin),
+        closures.update(_named(f"recipe {'bf16' if bf16 else 'fp32'}", _double_dqn(
+            sample, factory, bf16, float(dqn.gamma), int(dqn.n_steps), float(dqn.margin.margin),
             float(dqn.margin.weight), bool(shipped.model.compile))))
     return closures
 
@@ -199,8 +202,10 @@ def run(args: argparse.Namespace) -> dict:
         for name, update in closures.items():
             rounds[name].append(_rate(update, args.seconds))
 
+    auto = resolve_precision("auto", device)
     print(f"learner updates/s, batch {args.batch_size}, {args.threads} threads, {device}, "
           f"median [min-max] of {args.repeats} interleaved rounds")
+    print(f"  precision=auto chooses {auto['chosen']} here: {auto['reason']}")
     rows = []
     for name in closures:
         if not name.endswith(" pipeline"):
@@ -210,8 +215,9 @@ def run(args: argparse.Namespace) -> dict:
         ratio = [p / b for p, b in zip(pipeline, bare)]
         rows.append({"step": row, "pipeline_per_s": _spread(pipeline), "bare_per_s": _spread(bare),
                      "pipeline_over_bare": _spread(ratio)})
-        print(f"  {row:<24} pipeline {_fmt(pipeline)}  bare {_fmt(bare)}  pipeline/bare {_fmt(ratio, '.2f')}")
-    figures = {"learner": rows, "threads": args.threads, "batch_size": args.batch_size, "repeats": args.repeats}
+        mark = "  <- precision=auto" if row.endswith(auto["chosen"]) else ""
+        print(f"  {row:<24} pipeline {_fmt(pipeline)}  bare {_fmt(bare)}  pipeline/bare {_fmt(ratio, '.2f')}{mark}")
+    figures = {"learner": rows, "precision_auto": auto, "threads": args.threads, "batch_size": args.batch_size, "repeats": args.repeats}
     paper = rounds.get("double_dqn bf16 pipeline")
     recipe = next((rounds[name] for name in rounds if name.startswith("recipe") and name.endswith("pipeline")), None)
     if paper and recipe:

@@ -26,6 +26,8 @@ from torchrl_sketch.data.root import (
 )
 from torchrl_sketch.data.splits import (
     DEFAULT_TEST_FRACTION,
+    DEFAULT_TRAIN_SIZE,
+    DEFAULT_VAL_FRACTION,
     PAPER_CATEGORIES,
     PAPER_TEST_CATEGORIES,
     PAPER_TRAIN_CATEGORIES,
@@ -33,12 +35,15 @@ from torchrl_sketch.data.splits import (
     paper_train_drawings,
     split_drawings,
     split_of,
+    first_split_drawings,
     first_test_drawings,
 )
 from torchrl_sketch.data.stats import category_stats, sketch_stats, stroke_length
 
 __all__ = [
     "DEFAULT_TEST_FRACTION",
+    "DEFAULT_TRAIN_SIZE",
+    "DEFAULT_VAL_FRACTION",
     "Drawing",
     "IterStats",
     "MalformedDataWarning",
@@ -65,5 +70,6 @@ __all__ = [
     "split_of",
     "stroke3_to_drawing",
     "stroke_length",
+    "first_split_drawings",
     "first_test_drawings",
 ]

@@ -19,7 +19,7 @@ from gymnasium import spaces
 from tensordict import TensorDict, TensorDictBase
 
 from torchrl_sketch import GYM_ID, canvas
-from torchrl_sketch.data import (DEFAULT_TEST_FRACTION, PAPER_CATEGORIES, PAPER_TRAIN_SIZE, build_references,
+from torchrl_sketch.data import (DEFAULT_TEST_FRACTION, DEFAULT_TRAIN_SIZE, DEFAULT_VAL_FRACTION, PAPER_CATEGORIES, build_references,
                                  paper_train_drawings)
 from torchrl_sketch.envs.render import HumanWindow, sketch_frames
 from torchrl_sketch.envs.sketch_env import EpisodeState, SketchEnv, Theta
@@ -28,14 +28,15 @@ __all__ = ["GYM_ID", "SketchGymEnv", "batched_env", "observation_space", "paper_
 
 
 def paper_references(
-    data_root: str | Path | None = None, train_size: int = PAPER_TRAIN_SIZE, test_fraction: float = DEFAULT_TEST_FRACTION, seed: int = 0
+    data_root: str | Path | None = None, train_size: int = DEFAULT_TRAIN_SIZE, test_fraction: float = DEFAULT_TEST_FRACTION,
+    seed: int = 0, val_fraction: float = DEFAULT_VAL_FRACTION,
 ) -> TensorDict:
     """References of the paper's balanced training set (8 categories), indexed in the 13-category order.
 
-    The defaults are those of ``conf/data/quickdraw.yaml`` (Table 2's 3000 sketches fit the
-    400-per-category development files with 5% held out).
+    The defaults are those of ``conf/data/quickdraw.yaml`` (test and validation sketches held out).
     """
-    drawings = paper_train_drawings(data_root, train_size=train_size, seed=seed, test_fraction=test_fraction)
+    drawings = paper_train_drawings(data_root, train_size=train_size, seed=seed, test_fraction=test_fraction,
+                                    val_fraction=val_fraction)
     return build_references(drawings, PAPER_CATEGORIES)
 
 
@@ -44,8 +45,9 @@ def batched_env(
     references: TensorDictBase | None = None,
     *,
     data_root: str | Path | None = None,
-    train_size: int = PAPER_TRAIN_SIZE,
+    train_size: int = DEFAULT_TRAIN_SIZE,
     test_fraction: float = DEFAULT_TEST_FRACTION,
+    val_fraction: float = DEFAULT_VAL_FRACTION,
     pixel_strokes: int | None = None,
     total_strokes: int = 150,
     similarity_scale: float = 1000.0,
@@ -63,7 +65,7 @@ def batched_env(
     spans the whole episode (``pixel_strokes = total_strokes``), with one the paper's 100 pixel steps.
     """
     if references is None:
-        references = paper_references(data_root, train_size, test_fraction)
+        references = paper_references(data_root, train_size, test_fraction, val_fraction=val_fraction)
     if pixel_strokes is None:
         pixel_strokes = total_strokes if theta is None else 100
     return SketchEnv(

@@ -17,6 +17,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import step_mdp
 
 from torchrl_sketch import canvas
+from torchrl_sketch.envs import episode_metrics
 from torchrl_sketch.envs.sketch_env import SketchEnv
 
 
@@ -32,6 +33,8 @@ class Episodes:
     """uint8 ``[B, M, M]``: the reference each environment redrew."""
     rewards: torch.Tensor
     """float32 ``[B, T]``: the reward of every step."""
+    similarity_trace: torch.Tensor
+    """float32 ``[B, T]``: the canvas's similarity after every step."""
     pixel_strokes: int
     """Steps rewarded by pixel similarity; the later ones by the classifier (``Theta``)."""
 
@@ -39,6 +42,16 @@ class Episodes:
     def similarity(self) -> torch.Tensor:
         """Blank-normalised similarity of the final canvases, ``[B]``."""
         return canvas.similarity(self.canvas, self.reference)
+
+    @property
+    def pen_up_loop(self) -> torch.Tensor:
+        """Whether each episode ends in a pen-up loop with ink left, ``[B]`` (:mod:`~torchrl_sketch.envs.episode_metrics`)."""
+        return episode_metrics.pen_up_loop(self.waypoints, self.canvas, self.reference)
+
+    @property
+    def moves_to_completion(self) -> torch.Tensor:
+        """The first move after which each episode's similarity never rises, ``[B]``."""
+        return episode_metrics.moves_to_completion(self.similarity_trace)
 
     @property
     def mse_similarity(self) -> torch.Tensor:
@@ -82,12 +95,13 @@ def run_episodes(env: SketchEnv, policy: TensorDictModuleBase) -> Episodes:
     index = torch.arange(num_envs, device=env.device)
     td: TensorDictBase = env.reset(TensorDict({"reference_index": index}, batch_size=env.batch_size,
                                               device=env.device))
-    positions, pen_states, rewards = [td["pen"]], [], []
+    positions, pen_states, rewards, similarities = [td["pen"]], [], [], []
     for _ in range(env.total_strokes):
         td = env.step(policy(td))
         positions.append(td["next", "pen"])
         pen_states.append(td["action"].reshape(num_envs) >= canvas.NUM_MOVES)
         rewards.append(td["next", "reward"].reshape(num_envs))
+        similarities.append(td["next", "similarity"].reshape(num_envs))
         td = step_mdp(td, exclude_action=True)
     start_pen = torch.zeros(num_envs, dtype=torch.bool, device=env.device)
     pen_column = torch.stack([start_pen, *pen_states], dim=1).unsqueeze(-1).to(torch.int64)
@@ -97,5 +111,6 @@ def run_episodes(env: SketchEnv, policy: TensorDictModuleBase) -> Episodes:
         canvas=canvas.unpack_canvas(td["canvas"], env.canvas_size).cpu(),
         reference=canvas.unpack_canvas(env.references["reference"], env.canvas_size).cpu(),
         rewards=torch.stack(rewards, dim=1).float().cpu(),
+        similarity_trace=torch.stack(similarities, dim=1).float().cpu(),
         pixel_strokes=env.pixel_strokes,
     )

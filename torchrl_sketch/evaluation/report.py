@@ -99,6 +99,8 @@ def evaluate_agent(
     ``cfg.dqn.pixel_strokes`` / ``total_strokes``, ``cfg.eval``, ``cfg.device`` and ``cfg.seed``.
     """
     out_dir = Path(out_dir)
+    trained = load_checkpoint(checkpoint, "cpu")
+    check_test_split(cfg, trained.get("config"), checkpoint)
     out_dir.mkdir(parents=True, exist_ok=True)
     device = torch.device(cfg.device)
     categories = list(cfg.eval.categories or [*cfg.data.train_categories, *cfg.data.test_categories])
@@ -113,7 +115,7 @@ def evaluate_agent(
     before = run_episodes(env, load_agent(pretrained, device)) if pretrained is not None else None
 
     sketches = _sketch_records(drawings, agent, expert, before)
-    trained_on = load_checkpoint(checkpoint, "cpu").get("categories") or list(cfg.data.train_categories)
+    trained_on = trained.get("categories") or list(cfg.data.train_categories)
     rows = table3.category_rows(sketches, categories, trained_on, category_figures)
     title = f"Table 3: {Path(checkpoint).name}, {len(drawings)} test sketches"
     table3.write_csv(out_dir / "table3.csv", rows, table3.COLUMNS)
@@ -140,6 +142,21 @@ def evaluate_agent(
     return metrics
 
 
+def check_test_split(cfg: DictConfig, trained_config: dict | None, checkpoint: Path) -> None:
+    """Refuse a ``data.test_fraction`` other than the one the agent was trained with.
+
+    A larger one would move drawings the agent trained on into the test set; a smaller one would
+    report on fewer sketches than the run held out, under the same name.
+    """
+    trained = ((trained_config or {}).get("data") or {}).get("test_fraction")
+    if trained is not None and float(trained) != float(cfg.data.test_fraction):
+        raise ValueError(
+            f"data.test_fraction={cfg.data.test_fraction} differs from the {trained} that {checkpoint} was trained "
+            f"with: its test split would no longer be the sketches held out from training; pass "
+            f"data.test_fraction={trained}"
+        )
+
+
 def write_learning_curve(path: Path, pretrained: Path | None, agent: Path | None) -> Path:
     """``learning_curve.png`` from the evaluation histories the training checkpoints keep."""
     def history(checkpoint: Path | None) -> list[dict]:
@@ -159,6 +176,8 @@ def _sketch_records(
         "mse_similarity": agent.mse_similarity,
         "blank_mse_similarity": agent.blank_mse_similarity,
         "reward": agent.total_reward,
+        "pen_up_loop": agent.pen_up_loop.float(),
+        "moves_to_completion": agent.moves_to_completion.float(),
         "pixel_reward": agent.pixel_reward,
         "theta_reward": agent.theta_reward,
         "expert_similarity": expert.similarity,

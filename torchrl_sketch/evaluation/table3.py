@@ -59,10 +59,11 @@ kept as published.
 """
 
 PERCENT_COLUMNS = ("similarity", "mse_similarity", "blank_mse_similarity", "expert_similarity",
-                   "pretrained_similarity")
-"""Per-sketch fractions in [0, 1] reported in % in the table."""
+                   "pretrained_similarity", "pen_up_loop")
+"""Per-sketch fractions in [0, 1] reported in % in the table (``pen_up_loop``: the share of episodes
+ending in a pen-up loop with ink left, :mod:`torchrl_sketch.envs.episode_metrics`)."""
 
-MEASURED_COLUMNS = (*PERCENT_COLUMNS, "reward", "pixel_reward", "theta_reward", "expert_reward",
+MEASURED_COLUMNS = (*PERCENT_COLUMNS, "moves_to_completion", "reward", "pixel_reward", "theta_reward", "expert_reward",
                     "pretrained_reward", "strokes", "points", "velocity")
 """Per-sketch measurements averaged into a category row."""
 

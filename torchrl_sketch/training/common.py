@@ -9,28 +9,33 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModuleBase
 from torchrl.record.loggers import Logger, get_logger
 
-from torchrl_sketch.data import build_references, drawing_to_canvas, first_test_drawings, paper_train_drawings
+from torchrl_sketch.data import build_references, drawing_to_canvas, first_split_drawings, paper_train_drawings
 from torchrl_sketch.envs import SketchEnv, run_episodes
 from torchrl_sketch.training.expert import SketchExpert, build_expert
 
 
 def training_references(cfg: DictConfig):
-    """The training set: ``data.train_size`` train-split sketches of the train categories.
+    """The training set: ``data.train_size`` train-split sketches of the train categories (no validation or test one).
 
     Returns the references TensorDict, the category names its ``category`` indices refer to, and
     the drawings (reference ``i`` is drawing ``i``).
     """
     categories = list(cfg.data.train_categories)
     drawings = paper_train_drawings(cfg.data.root, cfg.data.train_size, seed=cfg.data.seed,
-                                    test_fraction=cfg.data.test_fraction, categories=categories)
+                                    test_fraction=cfg.data.test_fraction, categories=categories,
+                                    val_fraction=cfg.data.val_fraction)
     return build_references(drawings, categories, cfg.data.canvas_size, cfg.data.margin), categories, drawings
 
 
 def evaluation_references(cfg: DictConfig, per_category: int) -> TensorDict:
-    """The first ``per_category`` test sketches of each of the 13 paper categories (a subset of Table 3's)."""
+    """The first ``per_category`` validation sketches of each train and test category.
+
+    Every evaluation during training (learning curves, the best checkpoint) reads these; Table 3 reads
+    the test split once, at the end.
+    """
     categories = [*cfg.data.train_categories, *cfg.data.test_categories]
-    drawings = first_test_drawings(cfg.data.root, categories, per_category, cfg.data.test_fraction,
-                                   cfg.data.limit_per_category)
+    drawings = first_split_drawings(cfg.data.root, categories, per_category, "validation", cfg.data.test_fraction,
+                                    cfg.data.val_fraction, cfg.data.limit_per_category)
     return build_references(drawings, categories, cfg.data.canvas_size, cfg.data.margin)
 
 
@@ -41,11 +46,13 @@ def make_expert(cfg: DictConfig, references: TensorDict, drawings) -> SketchExpe
 
 
 def greedy_similarity(cfg: DictConfig, policy: TensorDictModuleBase, references: TensorDict, total_strokes: int) -> dict[str, float]:
-    """Mean similarity (and 1 - MSE) of ``policy`` redrawing each reference once in ``total_strokes`` moves."""
+    """Mean similarity (and 1 - MSE, and the share of pen-up loops with ink left) of ``policy`` redrawing
+    each reference once in ``total_strokes`` moves."""
     env = SketchEnv(references, batch_size=len(references), device=cfg.device, pixel_strokes=total_strokes,
                     total_strokes=total_strokes)
     episodes = run_episodes(env, policy)
-    return {"eval/similarity": float(episodes.similarity.mean()), "eval/mse_similarity": float(episodes.mse_similarity.mean())}
+    return {"eval/similarity": float(episodes.similarity.mean()), "eval/mse_similarity": float(episodes.mse_similarity.mean()),
+            "eval/pen_up_loops": float(episodes.pen_up_loop.float().mean())}
 
 
 def make_logger(cfg: DictConfig, run_dir: Path, stage: str) -> Logger | None:

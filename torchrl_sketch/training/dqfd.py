@@ -6,8 +6,11 @@ supervised signal during TD learning:
 
 * :class:`DQfDLoss`: Double-DQN TD error on n-step returns plus the large-margin loss
   ``J_E = max_a [Q(s, a) + l(a_E, a)] - Q(s, a_E)`` (``l = margin`` for ``a != a_E``, 0 for the
-  expert's action ``a_E``), on every sample that carries ``"expert_action"``: demonstrations, and
-  the agent's own transitions labelled by the closed-loop expert (DAgger's labels);
+  expert's action ``a_E``), weighted per sample by ``"margin_weight"``: DQfD applies it to
+  demonstrations only (``dqn.margin.weight``); the agent's own transitions, labelled by the
+  closed-loop expert as they are collected (DAgger's labels), get ``dqn.margin.agent_weight``
+  annealed to ``agent_weight_end`` over training, so TD learning takes over where the returns
+  disagree with the expert. ``"expert_action"`` is -1 on a sample without a label (weight 0);
 * :func:`calibrate_value_offset`: before the first TD step, moves the Q-head from the logits'
   scale to the returns' without changing any ranking: every Q-value of a state gets the same
   offset ``u . h(s) + c`` (``h`` the FC 512 features), fitted by ridge regression so that
@@ -31,16 +34,17 @@ class DQfDLoss(DQNLoss):
     Samples come from a replay buffer with :class:`torchrl.envs.transforms.MultiStepTransform`:
     ``("next", "reward")`` is the discounted sum of ``n_steps`` rewards and ``"next"`` the state
     ``n_steps`` later, so the target is ``r + gamma**n_steps * (1 - terminated) * Q_target(s', argmax_a Q(s', a))``.
-    With ``n_steps=1`` and ``margin_weight=0`` this is exactly ``DQNLoss(double_dqn=True)``.
+    The margin term is ``mean_i w_i J_E(s_i)`` with ``w_i`` the sample's ``"margin_weight"`` (no
+    key: no margin term). With ``n_steps=1`` and no margin this is exactly ``DQNLoss(double_dqn=True)``.
     Returns ``"loss"`` (what to minimise), ``"loss_td"`` and ``"loss_margin"``.
     """
 
-    def __init__(self, value_network, *, gamma: float, n_steps: int, margin: float, margin_weight: float,
-                 loss_function: str, action_space) -> None:
+    def __init__(self, value_network, *, gamma: float, n_steps: int, margin: float, loss_function: str,
+                 action_space) -> None:
         super().__init__(value_network, loss_function=loss_function, delay_value=True, double_dqn=True,
                          action_space=action_space)
         self.bootstrap_discount = float(gamma) ** int(n_steps)
-        self.margin, self.margin_weight = float(margin), float(margin_weight)
+        self.margin = float(margin)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         current = tensordict.clone(False)
@@ -61,19 +65,28 @@ class DQfDLoss(DQNLoss):
         loss_td = distance_loss(chosen, target, self.loss_function).mean()
         out = {"loss_td": loss_td.detach()}
         loss = loss_td
-        if self.margin_weight > 0:
-            margin = large_margin_loss(q_values, tensordict.get("expert_action"), self.margin)
+        weights = tensordict.get("margin_weight", None)
+        if weights is not None:
+            margin = (weights * large_margin_terms(q_values, tensordict.get("expert_action"), self.margin)).mean()
             out["loss_margin"] = margin.detach()
-            loss = loss + self.margin_weight * margin
+            loss = loss + margin
         out["loss"] = loss
         return TensorDict(out)
 
 
-def large_margin_loss(q_values: torch.Tensor, expert_action: torch.Tensor, margin: float) -> torch.Tensor:
-    """DQfD's ``J_E`` averaged over a batch: zero once ``Q(s, a_E)`` leads every other action by ``margin``."""
-    expert = expert_action.reshape(-1, 1)
+def large_margin_terms(q_values: torch.Tensor, expert_action: torch.Tensor, margin: float) -> torch.Tensor:
+    """DQfD's ``J_E`` per sample, ``[N]``: zero once ``Q(s, a_E)`` leads every other action by ``margin``,
+    and zero where ``expert_action`` is -1 (no label)."""
+    labelled = expert_action.reshape(-1) >= 0
+    expert = expert_action.reshape(-1, 1).clamp(min=0)
     margins = torch.full_like(q_values, margin).scatter(-1, expert, 0.0)
-    return ((q_values + margins).amax(-1) - q_values.gather(-1, expert).squeeze(-1)).mean()
+    terms = (q_values + margins).amax(-1) - q_values.gather(-1, expert).squeeze(-1)
+    return torch.where(labelled, terms, torch.zeros_like(terms))
+
+
+def large_margin_loss(q_values: torch.Tensor, expert_action: torch.Tensor, margin: float) -> torch.Tensor:
+    """:func:`large_margin_terms` averaged over a batch."""
+    return large_margin_terms(q_values, expert_action, margin).mean()
 
 
 @torch.no_grad()

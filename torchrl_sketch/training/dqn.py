@@ -10,15 +10,17 @@ a target-network sync every ``target_update`` strokes, whatever ``updates_per_ba
 start once the replay buffer holds ``warmup_frames`` transitions.
 
 Beyond the paper, each a switch of ``conf/dqn`` that ``+experiment=paper`` leaves off
-(:mod:`torchrl_sketch.training.dqfd`): n-step returns (``n_steps``), DQfD's large-margin loss on
-the expert's action in every sampled state (``margin.weight``; the agent's transitions are labelled
-by the closed-loop expert as they are collected), expert demonstrations kept in their own buffer
-and sampled at a fixed share of every batch (``demonstrations``), and a calibration of the Q-head to
-the expert's Monte-Carlo returns before the first TD step that leaves the greedy policy unchanged
-(``calibration.enabled``).
+(:mod:`torchrl_sketch.training.dqfd`): n-step returns (``n_steps``), expert demonstrations kept in
+their own buffer and sampled at a fixed share of every batch (``demonstrations``), DQfD's
+large-margin loss on the expert's action for those demonstrations (``margin.weight``) and, annealed
+over training, for the agent's own transitions labelled by the closed-loop expert as they are
+collected (``margin.agent_weight`` -> ``margin.agent_weight_end``), and a calibration of the Q-head
+to the expert's Monte-Carlo returns before the first TD step that leaves the greedy policy
+unchanged (``calibration.enabled``).
 
 Checkpoints are atomic and carry everything needed to resume with the same step count; every
-``eval.interval`` strokes the greedy agent redraws the evaluation sketches (``eval/similarity``).
+``eval.interval`` strokes the greedy agent redraws the validation sketches (``eval/similarity``),
+and with ``eval.keep_best`` the best of those agents is kept as ``dqn_best.pt`` and returned.
 """
 
 from __future__ import annotations
@@ -42,6 +44,7 @@ from torchrl_sketch.config import to_container
 from torchrl_sketch.envs import SketchEnv
 from torchrl_sketch.models import agent_state, load_agent, load_classifier_reward, make_qnetwork, make_qvalue_actor
 from torchrl_sketch.models.qnet import OBSERVATION_KEYS
+from torchrl_sketch.precision import use_bf16
 from torchrl_sketch.runs import load_checkpoint, save_checkpoint
 from torchrl_sketch.training.common import (
     evaluation_references,
@@ -55,6 +58,9 @@ from torchrl_sketch.training.dqfd import DQfDLoss, calibrate_value_offset, monte
 from torchrl_sketch.training.expert import EXPERT_IN_KEYS, SketchExpert, expert_policy
 
 CHECKPOINT = "checkpoints/dqn_last.pt"
+BEST_CHECKPOINT = "checkpoints/dqn_best.pt"
+LOSS_KEYS = (*OBSERVATION_KEYS, "action", *(("next", key) for key in (*OBSERVATION_KEYS, "reward", "terminated")))
+"""What the TD loss reads of a transition."""
 
 
 def make_env(cfg: DictConfig, references, theta, device: torch.device, seed: int, batch_size: int) -> SketchEnv:
@@ -86,22 +92,40 @@ def make_replay_buffer(cfg: DictConfig, capacity: int, device: torch.device) -> 
                         batch_size=int(cfg.dqn.batch_size))
 
 
+def uses_margin(cfg: DictConfig) -> bool:
+    """Whether the large-margin loss is on for any sample."""
+    margin = cfg.dqn.margin
+    return margin.weight > 0 or labels_agent_transitions(cfg)
+
+
+def labels_agent_transitions(cfg: DictConfig) -> bool:
+    """Whether the agent's own transitions carry the expert's action (their margin weight is ever > 0)."""
+    margin = cfg.dqn.margin
+    return margin.agent_weight > 0 or margin.agent_weight_end > 0
+
+
+def agent_margin_weight(cfg: DictConfig, frames: int) -> float:
+    """The margin weight of the agent's transitions after ``frames`` strokes: linear from start to end."""
+    margin, progress = cfg.dqn.margin, min(frames / cfg.dqn.max_total_strokes, 1.0)
+    return float(margin.agent_weight + (margin.agent_weight_end - margin.agent_weight) * progress)
+
+
 def make_loss(cfg: DictConfig, actor, action_spec) -> DQNLoss:
     """TorchRL's ``DQNLoss(double_dqn=True)`` (the paper), or :class:`DQfDLoss` once a DQfD switch is on."""
     dqn = cfg.dqn
-    if dqn.n_steps == 1 and dqn.margin.weight == 0:
+    if dqn.n_steps == 1 and not uses_margin(cfg):
         loss = DQNLoss(actor, loss_function=dqn.loss_function.value, delay_value=True, double_dqn=True,
                        action_space=action_spec)
         loss.make_value_estimator(gamma=dqn.gamma)
         return loss
     return DQfDLoss(actor, gamma=dqn.gamma, n_steps=dqn.n_steps, margin=dqn.margin.margin,
-                    margin_weight=dqn.margin.weight, loss_function=dqn.loss_function.value, action_space=action_spec)
+                    loss_function=dqn.loss_function.value, action_space=action_spec)
 
 
 def uses_expert(cfg: DictConfig) -> bool:
     """Whether any DQfD switch needs the closed-loop expert."""
     dqn = cfg.dqn
-    return dqn.margin.weight > 0 or dqn.demonstrations.share > 0 or dqn.calibration.enabled
+    return labels_agent_transitions(cfg) or dqn.demonstrations.share > 0 or dqn.calibration.enabled
 
 
 @torch.no_grad()
@@ -125,8 +149,9 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
 
     # ---- model: the pre-trained Q-network, then epsilon-greedy exploration around it
     compile = bool(cfg.model.compile)
-    actor = (load_agent(pretrained, device, bf16=dqn.bf16, compile=compile).train() if pretrained is not None
-             else make_qvalue_actor(make_qnetwork(cfg.model, cfg.env), device=device, bf16=dqn.bf16, compile=compile))
+    bf16 = use_bf16(cfg)
+    actor = (load_agent(pretrained, device, bf16=bf16, compile=compile).train() if pretrained is not None
+             else make_qvalue_actor(make_qnetwork(cfg.model, cfg.env), device=device, bf16=bf16, compile=compile))
     make_env_fn = _EnvFactory(cfg, references, categories, classifier_path, cfg.seed, int(cfg.collector.num_envs))
     env = make_env_fn()
     exploration = EGreedyModule(env.action_spec, eps_init=dqn.epsilon, eps_end=dqn.epsilon, annealing_num_steps=1)
@@ -154,13 +179,14 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
             demo_buffer.extend(episodes)
 
     # ---- resume, or calibrate the Q-head before the first TD step
-    frames, updates, syncs, history = 0, 0, 0, []
+    frames, updates, syncs, history, best = 0, 0, 0, [], -float("inf")
     if resuming:
         state = load_checkpoint(checkpoint_path, device)
         loss_module.load_state_dict(state["loss"])
         optimizer.load_state_dict(state["optimizer"])
         buffer.load_state_dict(state["buffer"])
         frames, updates, syncs, history = state["frames"], state["updates"], state["syncs"], state["history"]
+        best = state["best_similarity"]
         torch.set_rng_state(state["rng"])
         generator.set_state(state["generator"])
         print(f"resumed {checkpoint_path} at {frames} frames, {updates} updates")
@@ -172,26 +198,33 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
         target_updater.step()
     eval_references = evaluation_references(cfg, int(dqn.eval.sketches_per_category)).to(device)
 
+    best_path = run_dir / BEST_CHECKPOINT
+
     def evaluate() -> None:
+        nonlocal best
         actor.eval()
         row = greedy_similarity(cfg, actor, eval_references, int(env.total_strokes))
         actor.train()
         history.append({"strokes": frames, "updates": updates, **row})
         log_metrics(logger, row, frames)
+        if dqn.eval.keep_best and row["eval/similarity"] > best:
+            best = row["eval/similarity"]
+            save_checkpoint(best_path, {**agent_state(actor), "frames": frames, "updates": updates,
+                                        "history": history, "categories": categories, "config": to_container(cfg)})
 
     def checkpoint() -> None:
         save_checkpoint(checkpoint_path, {
             **agent_state(actor), "loss": loss_module.state_dict(), "optimizer": optimizer.state_dict(),
             "buffer": buffer.state_dict(), "frames": frames, "updates": updates, "syncs": syncs, "history": history,
-            "rng": torch.get_rng_state(), "generator": generator.get_state(), "categories": categories,
-            "config": to_container(cfg),
+            "best_similarity": best, "rng": torch.get_rng_state(), "generator": generator.get_state(),
+            "categories": categories, "config": to_container(cfg),
         })
 
     if not history:
         evaluate()
     remaining = dqn.max_total_strokes - frames
     if remaining <= 0:
-        return checkpoint_path
+        return chosen_agent(cfg, run_dir)
     workers = cfg.collector.num_workers
     collector = Collector(
         create_env_fn=make_env_fn if workers else env,
@@ -208,11 +241,9 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
     progress = tqdm.tqdm(total=dqn.max_total_strokes, initial=frames, desc="double-dqn", unit="stroke")
     last_checkpoint, last_eval, start, start_frames = updates, frames, time.perf_counter(), frames
     agent_share = int(dqn.batch_size) - demo_share
-    loss_keys = [*OBSERVATION_KEYS, "action", *(("next", key) for key in (*OBSERVATION_KEYS, "reward", "terminated"))]
-    if dqn.margin.weight > 0:
-        loss_keys.append("expert_action")
+    margin_on, labelled = uses_margin(cfg), labels_agent_transitions(cfg)
     for batch_index, data in enumerate(collector):
-        if expert is not None and dqn.margin.weight > 0:
+        if labelled:
             data["expert_action"] = expert(*(data[key] for key in EXPERT_IN_KEYS)).reshape(data.shape)
         buffer.extend(data)
         frames += data.numel()
@@ -220,10 +251,14 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
 
         losses = []
         if frames >= dqn.warmup_frames:
+            agent_weight = agent_margin_weight(cfg, frames)
             for _ in range(dqn.updates_per_batch):
-                sample = buffer.sample(agent_share).select(*loss_keys)
+                sample = buffer.sample(agent_share)
+                sample = margin_sample(sample, agent_weight, labelled) if margin_on else sample.select(*LOSS_KEYS)
                 if demo_buffer is not None:
-                    sample = torch.cat([sample, demo_buffer.sample(demo_share).select(*loss_keys)])
+                    demo = demo_buffer.sample(demo_share)
+                    demo = margin_sample(demo, float(dqn.margin.weight), True) if margin_on else demo.select(*LOSS_KEYS)
+                    sample = torch.cat([sample, demo])
                 loss = loss_module(sample.to(device))
                 optimizer.zero_grad(set_to_none=True)
                 loss["loss"].backward()
@@ -259,4 +294,17 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
     progress.close()
     evaluate()
     checkpoint()
-    return checkpoint_path
+    return chosen_agent(cfg, run_dir)
+
+
+def chosen_agent(cfg: DictConfig, run_dir: Path) -> Path:
+    """The trained agent: the best validation checkpoint with ``dqn.eval.keep_best``, else the last."""
+    return run_dir / (BEST_CHECKPOINT if cfg.dqn.eval.keep_best else CHECKPOINT)
+
+
+def margin_sample(sample: TensorDict, weight: float, labelled: bool) -> TensorDict:
+    """The loss's keys of ``sample`` with its ``"margin_weight"``; ``"expert_action"`` -1 where it has no label."""
+    out = sample.select(*LOSS_KEYS)
+    out["expert_action"] = sample["expert_action"] if labelled else torch.full_like(sample["action"], -1)
+    out["margin_weight"] = torch.full(sample.shape, weight, device=sample.device)
+    return out

@@ -48,6 +48,7 @@ from tqdm import tqdm
 
 from torchrl_sketch.config import PretrainSource, to_container
 from torchrl_sketch.models.qnet import OBSERVATION_KEYS, SketchQNetwork, agent_state, make_qnetwork, make_qvalue_actor
+from torchrl_sketch.precision import use_bf16
 from torchrl_sketch.runs import load_checkpoint, save_checkpoint
 from torchrl_sketch.training.common import (
     evaluation_references,
@@ -195,7 +196,7 @@ def run_pretraining(cfg: DictConfig, run_dir: Path) -> Path:
     torch.manual_seed(int(cfg.seed))
     device = torch.device(cfg.device)
 
-    network = SketchQNetwork(make_qnetwork(cfg.model, cfg.env), bf16=bool(pretrain.bf16), compile=bool(cfg.model.compile)).to(device)
+    network = SketchQNetwork(make_qnetwork(cfg.model, cfg.env), bf16=use_bf16(cfg), compile=bool(cfg.model.compile)).to(device)
     # The fused kernel updates all parameter tensors in one pass: ~6x faster than the default on CPU.
     optimizer = torch.optim.Adam(network.parameters(), lr=float(pretrain.lr), fused=True)
     start_epoch, metrics, history = 0, {}, []
