@@ -386,3 +386,31 @@ def test_loading_the_paper_categories_emits_no_warnings(quickdraw_root):
         warnings.simplefilter("error")
         drawings = [d for c in PAPER_CATEGORIES for d in load_category(quickdraw_root, c, limit=400)]
     assert len(drawings) == 13 * 400 - 1
+
+
+def test_validation_split_sits_apart_from_test_and_train(quickdraw_root):
+    drawings = load_category(quickdraw_root, "flower")
+    splits = {name: {d.key_id for d in split_drawings(drawings, name, 0.05, 0.05)} for name in ("train", "validation", "test")}
+    assert not (splits["train"] & splits["validation"] or splits["train"] & splits["test"] or splits["validation"] & splits["test"])
+    assert set().union(*splits.values()) == {d.key_id for d in drawings}
+    assert 0.02 < len(splits["validation"]) / len(drawings) < 0.09
+    assert splits["test"] == {d.key_id for d in split_drawings(drawings, "test")}, "validation leaves test alone"
+    wider = {d.key_id for d in split_drawings(drawings, "validation", 0.2, 0.05)}
+    assert wider == splits["validation"], "a larger test split moves train drawings only"
+    with pytest.raises(ValueError, match="val_fraction"):
+        split_of("5082632029208576", 0.6, 0.5)
+
+
+def test_a_composed_configs_train_validation_and_test_drawings_are_disjoint(quickdraw_root):
+    from torchrl_sketch.evaluation.report import evaluation_sketches
+    from torchrl_sketch.training.common import training_references, validation_drawings
+
+    cfg = compose_config("train", ["+experiment=shipped", f"data.root={quickdraw_root}"])
+    _, _, train = training_references(cfg)
+    validation = validation_drawings(cfg, int(cfg.dqn.eval.sketches_per_category))
+    test, _ = evaluation_sketches(cfg, [*cfg.data.train_categories, *cfg.data.test_categories])
+    assert len(train) == cfg.data.train_size and len(test) > 13 * 15 and len(validation) > 13 * 10
+    ids = {name: {d.key_id for d in drawings} for name, drawings in
+           (("train", train), ("validation", validation), ("test", test))}
+    assert not (ids["train"] & ids["validation"] or ids["train"] & ids["test"] or ids["validation"] & ids["test"])
+    assert all(split_of(k, cfg.data.test_fraction, cfg.data.val_fraction) == "validation" for k in ids["validation"])

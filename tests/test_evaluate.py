@@ -31,7 +31,7 @@ from torchrl_sketch.models import load_agent
 from torchrl_sketch.evaluation.table3 import PAPER_TABLE3
 from torchrl_sketch.models.classifier import SketchClassifier, save_classifier
 from torchrl_sketch.models.qnet import QNetwork, make_qvalue_actor
-from torchrl_sketch.runs import save_checkpoint
+from torchrl_sketch.runs import load_checkpoint, save_checkpoint
 from torchrl_sketch.training.expert import build_expert, expert_policy
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -202,3 +202,13 @@ def test_missing_input_file_names_it_and_how_to_make_it(inputs, tmp_path):
         evaluate(missing_agent, tmp_path)
     with pytest.raises(FileNotFoundError, match=r"absent\.pt.*torchrl_sketch\.train_classifier"):
         evaluate(missing_classifier, tmp_path)
+
+
+def test_evaluate_refuses_a_test_fraction_the_agent_was_not_trained_with(tmp_path):
+    """Raising data.test_fraction at evaluation would pull the agent's training drawings into the test set."""
+    trained_with = load_checkpoint(REPO_ROOT / "checkpoints" / "agent_dqn.pt")["config"]["data"]["test_fraction"]
+    cfg = compose_config("evaluate", [f"data.test_fraction={2 * trained_with}", "pretrained=null"])
+    with pytest.raises(ValueError, match=rf"data.test_fraction={2 * trained_with} differs from the {trained_with}.*"
+                                         rf"pass data.test_fraction={trained_with}"):
+        evaluate(cfg, tmp_path)
+    assert not (tmp_path / "table3.csv").exists()

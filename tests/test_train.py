@@ -150,7 +150,8 @@ def test_smoke_pipeline_with_dagger_and_every_dqfd_switch(tmp_path):
     """The shipped recipe's pieces end to end at toy size: DAgger pre-training, calibration, margin, demonstrations."""
     process = run_train(tmp_path, "pretrain.source=dagger", "pretrain.dagger.iterations=2",
                         "pretrain.dagger.rollouts_per_iteration=4", "model.local_reference=true", "model.remaining_ink=true",
-                        "model.time_features=true", "dqn.n_steps=3", "dqn.margin.weight=10", "dqn.demonstrations.share=0.25",
+                        "model.time_features=true", "dqn.n_steps=3", "dqn.margin.weight=10", "dqn.margin.agent_weight=10",
+                        "dqn.margin.agent_weight_end=0", "dqn.eval.keep_best=true", "dqn.demonstrations.share=0.25",
                         "dqn.demonstrations.episodes=4", "dqn.calibration.enabled=true", "dqn.warmup_frames=64",
                         "stages.evaluate=false")
     output, _ = process.communicate(timeout=600)
@@ -161,8 +162,32 @@ def test_smoke_pipeline_with_dagger_and_every_dqfd_switch(tmp_path):
                              for when in ("before", "after"))
     assert rms_after < rms_before
     assert (scalars / "train" / "loss_margin.csv").read_text().strip()
+    weights = [float(row.split(",")[1]) for row in (scalars / "train" / "agent_margin_weight.csv").read_text().split()]
+    assert weights == sorted(weights, reverse=True) and weights[0] < 10 and weights[-1] == 0.0, "annealed to 0 by the end"
     state = load_checkpoint(tmp_path / "checkpoints" / "dqn_last.pt")
     assert state["network"]["time_features"] and state["network"]["remaining_ink"]
     assert state["updates"] == len(range(64, 257, 32)) * 4, "updates start at the batch that reaches the warm-up"
     assert [row["strokes"] for row in state["history"]] == [0, 128, 256, 256]
+    best = load_checkpoint(tmp_path / "checkpoints" / "dqn_best.pt")
+    scores = [row["eval/similarity"] for row in state["history"]]
+    assert best["history"][-1]["eval/similarity"] == max(scores), "the best validation agent is kept"
+    assert f"agent checkpoint: {tmp_path / 'checkpoints' / 'dqn_best.pt'}" in output
     assert (tmp_path / "learning_curve.png").stat().st_size > 10_000
+
+
+@pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
+def test_two_seed_multirun_through_the_submitit_launcher(tmp_path):
+    """``-m seed=0,1 hydra/launcher=submitit_local``: the code path a SLURM sweep takes, run on this machine."""
+    command = [sys.executable, "-m", "torchrl_sketch.train", "-m", "+experiment=smoke", "seed=0,1",
+               "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=20", "hydra.launcher.cpus_per_task=1",
+               f"hydra.sweep.dir={tmp_path}", "stages.evaluate=false", "logger.backend=null"]
+    result = subprocess.run(command, cwd=REPO_ROOT, capture_output=True, text=True, timeout=900,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    seeds = {json.loads((tmp_path / job / "run_info.json").read_text())["seed"]: tmp_path / job for job in ("0", "1")}
+    assert sorted(seeds) == [0, 1]
+    agents = [load_checkpoint(seeds[seed] / "checkpoints" / "dqn_last.pt") for seed in (0, 1)]
+    assert all(agent["frames"] == 256 for agent in agents)
+    assert not all(torch.equal(agents[0]["actor"][key], agents[1]["actor"][key]) for key in agents[0]["actor"]), \
+        "each seed trains its own agent"
+    assert list((tmp_path / ".submitit").glob("*/*_log.out")), "submitit ran the jobs and kept their logs"

@@ -239,7 +239,7 @@ class DQNConfig:
 
 @dataclass
 class EvalConfig:
-    categories: Optional[list[str]] = MISSING
+    categories: Any = MISSING  # null (the paper's 13) | "all" | a list of names (checked in validate)
     per_category: int = MISSING
     figures: bool = MISSING
 
@@ -493,6 +493,9 @@ def validate(cfg: DictConfig) -> DictConfig:
     categories = OmegaConf.select(cfg, "classifier.categories")
     if categories is not None and not (categories in ("paper", "all") or OmegaConf.is_list(categories)):
         errors.append(f"classifier.categories={categories!r}: expected 'paper', 'all' or a list of category names")
+    categories = OmegaConf.select(cfg, "eval.categories")
+    if categories is not None and not (categories == "all" or OmegaConf.is_list(categories)):
+        errors.append(f"eval.categories={categories!r}: expected null (the paper's 13), 'all' or a list of category names")
     errors.extend(robot_errors(cfg))
     _check(errors, cfg, "port", lambda port: 0 <= port <= 65535, "a TCP port in [0, 65535] (0: any free port)")
     robot = OmegaConf.select(cfg, "jobs.robot")

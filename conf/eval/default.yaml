@@ -3,6 +3,6 @@ defaults:
   - schema    # types and allowed values: torchrl_sketch/config.py
   - _self_
 
-categories: null     # null: data.train_categories + data.test_categories (the paper's 13); or [names]
+categories: null     # null: data.train_categories + data.test_categories (the paper's 13); all: every category file; or [names]
 per_category: 20     # the first N drawings of each category's test split (key_id hash split)
 figures: true        # one Fig. 5 PNG per sketch; overview.png (first sketch per category) is always drawn

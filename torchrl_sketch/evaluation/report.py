@@ -30,6 +30,7 @@ from omegaconf import DictConfig
 
 from torchrl_sketch.data import (
     Drawing,
+    available_categories,
     build_references,
     category_stats,
     load_category,
@@ -73,6 +74,16 @@ class KnownCategoryTheta:
         return theta
 
 
+def evaluated_categories(cfg: DictConfig) -> list[str]:
+    """``eval.categories``: null for the paper's 13 (train, then test categories), ``all`` for every
+    category file under ``data.root``, or the listed names."""
+    if cfg.eval.categories is None:
+        return [*cfg.data.train_categories, *cfg.data.test_categories]
+    if cfg.eval.categories == "all":
+        return available_categories(cfg.data.root)
+    return list(cfg.eval.categories)
+
+
 def evaluation_sketches(cfg: DictConfig, categories: Sequence[str]) -> tuple[list[Drawing], dict[str, dict]]:
     """The evaluated drawings (category by category) and each category's whole-file figures."""
     repeated = sorted({name for name in categories if list(categories).count(name) > 1})
@@ -103,7 +114,7 @@ def evaluate_agent(
     check_test_split(cfg, trained.get("config"), checkpoint)
     out_dir.mkdir(parents=True, exist_ok=True)
     device = torch.device(cfg.device)
-    categories = list(cfg.eval.categories or [*cfg.data.train_categories, *cfg.data.test_categories])
+    categories = evaluated_categories(cfg)
     drawings, category_figures = evaluation_sketches(cfg, categories)
     canvas_size, margin = int(cfg.data.canvas_size), int(cfg.data.margin)
     references = build_references(drawings, categories, canvas_size, margin).to(device)

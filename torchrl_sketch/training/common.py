@@ -9,7 +9,7 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModuleBase
 from torchrl.record.loggers import Logger, get_logger
 
-from torchrl_sketch.data import build_references, drawing_to_canvas, first_split_drawings, paper_train_drawings
+from torchrl_sketch.data import Drawing, build_references, drawing_to_canvas, first_split_drawings, paper_train_drawings
 from torchrl_sketch.envs import SketchEnv, run_episodes
 from torchrl_sketch.training.expert import SketchExpert, build_expert
 
@@ -27,16 +27,21 @@ def training_references(cfg: DictConfig):
     return build_references(drawings, categories, cfg.data.canvas_size, cfg.data.margin), categories, drawings
 
 
-def evaluation_references(cfg: DictConfig, per_category: int) -> TensorDict:
+def validation_drawings(cfg: DictConfig, per_category: int) -> list[Drawing]:
     """The first ``per_category`` validation sketches of each train and test category.
 
     Every evaluation during training (learning curves, the best checkpoint) reads these; Table 3 reads
     the test split once, at the end.
     """
     categories = [*cfg.data.train_categories, *cfg.data.test_categories]
-    drawings = first_split_drawings(cfg.data.root, categories, per_category, "validation", cfg.data.test_fraction,
-                                    cfg.data.val_fraction, cfg.data.limit_per_category)
-    return build_references(drawings, categories, cfg.data.canvas_size, cfg.data.margin)
+    return first_split_drawings(cfg.data.root, categories, per_category, "validation", cfg.data.test_fraction,
+                                cfg.data.val_fraction, cfg.data.limit_per_category)
+
+
+def evaluation_references(cfg: DictConfig, per_category: int) -> TensorDict:
+    """:func:`validation_drawings` as references, indexed in the train + test category order."""
+    categories = [*cfg.data.train_categories, *cfg.data.test_categories]
+    return build_references(validation_drawings(cfg, per_category), categories, cfg.data.canvas_size, cfg.data.margin)
 
 
 def make_expert(cfg: DictConfig, references: TensorDict, drawings) -> SketchExpert:

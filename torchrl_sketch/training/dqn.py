@@ -279,6 +279,8 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
                 "time/updates": updates,
                 "time/target_syncs": syncs,
             }
+            if labelled:
+                metrics["train/agent_margin_weight"] = agent_margin_weight(cfg, frames)
             for key in losses[0].keys() if losses else ():
                 metrics[f"train/{key}"] = torch.stack([loss[key] for loss in losses]).mean().item()
             if episode_end.any():
