@@ -23,9 +23,14 @@ smoke: venv  ## a two-minute end-to-end training run
 test: venv  ## the whole test suite
 	$(PY) -m pytest -q
 
+# The documentation site (mkdocs.yml, docs/) into $(SITE_DIR); --strict fails on a broken link or docstring.
+SITE_DIR ?= site
+docs: venv  ## the documentation site -> site/
+	$(VENV)/bin/mkdocs build --strict --site-dir $(SITE_DIR)
+
 bench: venv
 	$(PY) -m torchrl_sketch.bench env
 	$(PY) -m torchrl_sketch.bench learner
 	$(PY) -m torchrl_sketch.bench ik
 
-.PHONY: venv demo smoke test bench
+.PHONY: venv demo smoke test docs bench

@@ -1,0 +1,89 @@
+# The documentation site: `make docs` (or `.venv/bin/mkdocs build --strict`) builds it into site/;
+# `.venv/bin/mkdocs serve` previews it at http://127.0.0.1:8000/ while editing docs/.
+site_name: torchrl-sketch
+site_description: >-
+  Deep Robot Sketching on TorchRL: a Double-DQN agent redraws Quick, Draw! sketches on an 84 x 84
+  canvas and the humanoid robot TEO executes its strokes in SAPIEN.
+docs_dir: docs
+site_dir: site
+strict: true
+
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - navigation.top
+    - content.code.copy
+    - search.highlight
+  palette:
+    - scheme: default
+      toggle:
+        icon: material/brightness-7
+        name: Dark mode
+    - scheme: slate
+      toggle:
+        icon: material/brightness-4
+        name: Light mode
+
+# Every link inside docs/ must resolve; links to repository files outside docs/ are written as code.
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
+
+markdown_extensions:
+  - admonition
+  - attr_list
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.highlight
+  - pymdownx.superfences
+  - pymdownx.arithmatex:
+      generic: true
+
+plugins:
+  - search
+  - mkdocstrings:
+      handlers:
+        python:
+          paths: [.]
+          options:
+            docstring_style: google
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: true
+            show_symbol_type_heading: true
+            show_signature_annotations: true
+            separate_signature: true
+            members_order: source
+            merge_init_into_class: true
+            heading_level: 2
+
+nav:
+  - Overview: index.md
+  - Getting started: getting-started.md
+  - The paper and its open decisions: paper.md
+  - Training: training.md
+  - Results: results.md
+  - Evaluation: evaluation.md
+  - Robot execution: robot.md
+  # Pages added alongside the robot page go here, in this order:
+  #   - Other arms: arms.md
+  #   - Plotter: plotter.md
+  #   - Classifier: classifier.md
+  - Data: data.md
+  - Gymnasium: gymnasium.md
+  - Browser app and JSON API: serve.md
+  - Benchmarks: benchmarks.md
+  - Code layout: layout.md
+  - API reference:
+      - api/index.md
+      - Data: api/data.md
+      - Environments: api/envs.md
+      - Models: api/models.md
+      - Training: api/training.md
+      - Evaluation: api/evaluation.md
+      - Robot: api/robot.md
+  - Paper-literal Table 3: table3_paper_literal.md
