@@ -7,6 +7,10 @@ site_description: >-
 docs_dir: docs
 site_dir: site
 strict: true
+exclude_docs: |
+  hooks/
+hooks:
+  - docs/hooks/sphinx_roles.py
 
 theme:
   name: material
@@ -24,6 +28,9 @@ theme:
       toggle:
         icon: material/brightness-4
         name: Light mode
+
+extra_css:
+  - stylesheets/extra.css
 
 # Every link inside docs/ must resolve; links to repository files outside docs/ are written as code.
 validation:
@@ -79,7 +86,9 @@ nav:
   - Benchmarks: benchmarks.md
   - Code layout: layout.md
   - API reference:
-      - api/index.md
+      - Packages: api/index.md
+      - Canvas geometry: api/canvas.md
+      - Configs: api/config.md
       - Data: api/data.md
       - Environments: api/envs.md
       - Models: api/models.md

@@ -134,6 +134,10 @@ def test_site_builds_strictly(tmp_path):
         if page.name == "index.md":
             built = site / page.relative_to(DOCS).parent / "index.html"
         assert built.is_file(), f"{page} was not built"
-    # The API reference is rendered from the docstrings, not left as `::: module` directives.
+    # The API reference is rendered from the docstrings, not left as `::: module` directives, and the
+    # docstrings' Sphinx roles became links (docs/hooks/sphinx_roles.py) rather than ":func:" text.
     envs = (site / "api" / "envs" / "index.html").read_text()
     assert 'id="torchrl_sketch.envs.sketch_env.SketchEnv"' in envs and ":::" not in envs
+    assert 'href="../canvas/#torchrl_sketch.canvas.pack_canvas"' in envs
+    api = " ".join(page.read_text() for page in (site / "api").rglob("*.html"))
+    assert not re.findall(r":(?:func|meth|attr|class|mod|data):<code>", api)
