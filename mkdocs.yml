@@ -14,6 +14,7 @@ hooks:
 
 theme:
   name: material
+  font: false        # the system fonts: the site needs nothing from the network
   features:
     - navigation.sections
     - navigation.top
@@ -32,9 +33,10 @@ theme:
 extra_css:
   - stylesheets/extra.css
 
-# Every link inside docs/ must resolve; links to repository files outside docs/ are written as code.
+# Every link inside docs/ must resolve (--strict turns these warnings into errors); a file of the
+# repository outside docs/ is named as code, not linked. A page missing from the nav is still built.
 validation:
-  omitted_files: warn
+  omitted_files: info
   absolute_links: warn
   unrecognized_links: warn
   anchors: warn
@@ -47,8 +49,6 @@ markdown_extensions:
       permalink: true
   - pymdownx.highlight
   - pymdownx.superfences
-  - pymdownx.arithmatex:
-      generic: true
 
 plugins:
   - search
@@ -73,13 +73,16 @@ nav:
   - Getting started: getting-started.md
   - The paper and its open decisions: paper.md
   - Training: training.md
-  - Results: results.md
+  - Results:
+      - The shipped agent, ablations, Table 3: results.md
+      - Paper-literal Table 3: table3_paper_literal.md
   - Evaluation: evaluation.md
   - Robot execution: robot.md
-  # Pages added alongside the robot page go here, in this order:
-  #   - Other arms: arms.md
-  #   - Plotter: plotter.md
-  #   - Classifier: classifier.md
+  # >>> Pages still to come go here, each uncommented when its file exists in docs/:
+  # - Other arms: arms.md
+  # - Plotter: plotter.md
+  # - Classifier: classifier.md
+  # <<<
   - Data: data.md
   - Gymnasium: gymnasium.md
   - Browser app and JSON API: serve.md
@@ -95,4 +98,3 @@ nav:
       - Training: api/training.md
       - Evaluation: api/evaluation.md
       - Robot: api/robot.md
-  - Paper-literal Table 3: table3_paper_literal.md
