@@ -91,7 +91,7 @@ nav:
   - API reference:
       - Packages: api/index.md
       - Canvas geometry: api/canvas.md
-      - Configs: api/config.md
+      - Configs and precision: api/config.md
       - Data: api/data.md
       - Environments: api/envs.md
       - Models: api/models.md
