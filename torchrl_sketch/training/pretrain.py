@@ -60,7 +60,12 @@ from torchrl_sketch.training.common import (
 )
 from torchrl_sketch.training.dagger import AggregatedDataset, beta, dagger_rollout
 from torchrl_sketch.training.expert import expert_samples
-from torchrl_sketch.training.random_strokes import StrokeStyle, random_stroke_samples
+from torchrl_sketch.training.random_strokes import (
+    StrokeStyle,
+    draw_random_references,
+    random_stroke_samples,
+    supervised_samples,
+)
 
 LAST_CHECKPOINT = "checkpoints/pretrain_last.pt"
 FINAL_CHECKPOINT = "checkpoints/pretrain.pt"
@@ -206,8 +211,13 @@ def run_pretraining(cfg: DictConfig, run_dir: Path) -> Path:
         optimizer.load_state_dict(payload["optimizer"])
         start_epoch, metrics, history = int(payload["epoch"]), dict(payload["metrics"]), list(payload["history"])
 
-    heldout = random_stroke_samples(int(pretrain.eval.heldout_references), _generator(int(cfg.seed), _HELDOUT_STREAM),
-                                    int(pretrain.max_strokes), stroke_style(cfg), device=device)
+    # Held-out random-stroke references: the pre-training distribution itself, as action accuracy and as
+    # greedy redraws, beside the real sketches below (what separates a distribution shift from a defect).
+    heldout_references = draw_random_references(int(pretrain.eval.heldout_references),
+                                                _generator(int(cfg.seed), _HELDOUT_STREAM), int(pretrain.max_strokes),
+                                                stroke_style(cfg), device=device)
+    heldout = supervised_samples(heldout_references)
+    heldout_references = heldout_references.select("reference", "start", "category")
     references = evaluation_references(cfg, int(pretrain.eval.sketches_per_category)).to(device)
     pools = SamplePools(cfg, run_dir, network)
     logger = make_logger(cfg, run_dir, "pretrain")
@@ -220,8 +230,10 @@ def run_pretraining(cfg: DictConfig, run_dir: Path) -> Path:
     def evaluate(epoch: int) -> None:
         network.eval()
         row = {f"eval/heldout_{key}": value for key, value in action_accuracy(network, heldout).items()}
-        row.update(greedy_similarity(cfg, make_qvalue_actor(network.qnet, device=device, bf16=network.bf16), references,
-                                     int(pretrain.total_strokes)))
+        actor = make_qvalue_actor(network.qnet, device=device, bf16=network.bf16)
+        row["eval/heldout_similarity"] = greedy_similarity(cfg, actor, heldout_references,
+                                                           int(pretrain.total_strokes))["eval/similarity"]
+        row.update(greedy_similarity(cfg, actor, references, int(pretrain.total_strokes)))
         network.train()
         metrics.update(row)
         history.append({"epoch": epoch, **row})
