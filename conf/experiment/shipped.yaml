@@ -33,6 +33,8 @@ pretrain:
     beta_decay: 0.5
     dataset_cap: 1200000
 dqn:
+  pixel_strokes: 150        # the similarity gain rewards all 150 strokes: the classifier phase (Theta) pulled the
+                            # validation similarity down as the margin annealed (docs/results.md, Ablations)
   max_total_strokes: 150000 # Table 2's 15e4 strokes
   updates_per_batch: 16     # one update per 8 strokes
   warmup_frames: 2000

@@ -147,8 +147,10 @@ class SketchQNetwork(nn.Module):
 
     The replay buffer stores bit-packed canvases (882 bytes) instead of 4 x 84 x 84 floats; the
     streams are expanded here, on the network's device, for every forward pass. Any leading batch
-    shape is accepted. ``bf16=True`` builds the streams in bfloat16 and runs the network under
-    ``torch.autocast``, returning float32 Q-values, so losses and argmax stay in full precision.
+    shape is accepted. ``bf16=True`` builds the streams in bfloat16 and runs the network up to its
+    FC 512 features under ``torch.autocast``; the last, affine layer runs in float32: Q-values of
+    returns around 10 would otherwise be rounded to bf16's 1/16 there, coarser than the gaps between
+    the best actions, and the greedy policy would depend on the rounding.
     ``compile=True`` runs expansion and network through ``torch.compile``, which fuses the
     expansion's many small tensor operations (python -m torchrl_sketch.bench learner).
     """
@@ -163,7 +165,8 @@ class SketchQNetwork(nn.Module):
         observation = {key: x.reshape(-1, x.shape[-1]) for key, x in zip(OBSERVATION_KEYS, inputs)}
         streams = self.qnet.expand(observation, torch.bfloat16 if self.bf16 else torch.float32)
         with torch.autocast(inputs[0].device.type, dtype=torch.bfloat16, enabled=self.bf16):
-            return self.qnet(*streams).float()
+            hidden = self.qnet.hidden(*streams)
+        return self.qnet.output_network[-1](hidden.float())
 
     def forward(
         self, canvas: torch.Tensor, reference: torch.Tensor, pen: torch.Tensor, pen_down: torch.Tensor,
