@@ -37,7 +37,7 @@ def resolve_checkpoint(value) -> Path | None:
 def main(cfg: DictConfig) -> Path | None:
     from torchrl_sketch.evaluation import evaluate_agent, write_learning_curve
     from torchrl_sketch.training.classifier import run_classifier_training
-    from torchrl_sketch.training.dqn import run_dqn
+    from torchrl_sketch.training.dqn import CHECKPOINT, run_dqn
     from torchrl_sketch.training.pretrain import run_pretraining
 
     run_dir = start_run(cfg, HydraConfig.get().runtime.output_dir)
@@ -46,7 +46,9 @@ def main(cfg: DictConfig) -> Path | None:
     pretrained = resolve_checkpoint(cfg.stages.pretrain) or run_pretraining(cfg, run_dir)
     agent = run_dqn(cfg, run_dir, pretrained, classifier) if cfg.stages.dqn else pretrained
     print(f"agent checkpoint: {agent}")
-    print(f"learning curve: {write_learning_curve(run_dir / 'learning_curve.png', pretrained, agent if cfg.stages.dqn else None)}")
+    # The last checkpoint holds every evaluation; the chosen agent may be an earlier, better one.
+    last = run_dir / CHECKPOINT if cfg.stages.dqn else None
+    print(f"learning curve: {write_learning_curve(run_dir / 'learning_curve.png', pretrained, last)}")
     if cfg.stages.evaluate:
         evaluate_agent(cfg, agent, run_dir / "eval", classifier=classifier, pretrained=pretrained)
     return agent

@@ -97,7 +97,7 @@ def learning_curve_figure(path: Path, pretraining: Sequence[dict], double_dqn: S
         axes.set_title(title)
         axes.set_xlabel("epochs (Adam steps)" if x_key == "epoch" else "strokes (environment steps)")
         axes.grid(alpha=0.3)
-    figure.axes[0].set_ylabel("greedy evaluation, % (test sketches)")
+    figure.axes[0].set_ylabel("greedy evaluation, % (validation sketches)")
     path.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(path, dpi=110)
     return path
