@@ -482,6 +482,7 @@ def validate(cfg: DictConfig) -> DictConfig:
     if categories is not None and not (categories in ("paper", "all") or OmegaConf.is_list(categories)):
         errors.append(f"classifier.categories={categories!r}: expected 'paper', 'all' or a list of category names")
     errors.extend(robot_errors(cfg))
+    errors.extend(plot_errors(cfg))
     _check(errors, cfg, "port", lambda port: 0 <= port <= 65535, "a TCP port in [0, 65535] (0: any free port)")
     robot = OmegaConf.select(cfg, "jobs.robot")
     if robot is not None and not (CONF_DIR / "robot" / f"{robot}.yaml").is_file():
@@ -586,8 +587,14 @@ class SimSchema:
 
 
 @dataclass
-class RobotConfig:
+class BackendConfig:
+    """What every ``conf/robot`` file has: the backend's name, which ``execute.run`` dispatches on."""
+
     name: str = MISSING
+
+
+@dataclass
+class RobotConfig(BackendConfig):
     simulate: bool = MISSING
     urdf: str = MISSING
     board: BoardConfig = MISSING
@@ -596,6 +603,71 @@ class RobotConfig:
     sim: Optional[SimSchema] = MISSING  # null for robot=kinematic (no simulation)
     ink_threshold: float = MISSING
     image_size: int = MISSING
+
+
+class PaperSize(str, Enum):
+    """The plotter's paper: ISO A sizes, US letter, or ``plot.size_mm``."""
+
+    a3 = "a3"
+    a4 = "a4"
+    a5 = "a5"
+    letter = "letter"
+    custom = "custom"
+
+
+class Orientation(str, Enum):
+    portrait = "portrait"    # the long side vertical
+    landscape = "landscape"  # the long side horizontal
+
+
+class HPGLDevice(str, Enum):
+    """HP-GL dialect: ``generic`` (0.025 mm units, origin at the paper's bottom-left corner) or one of
+    vpype's device profiles (their own units, origin and plot area)."""
+
+    generic = "generic"
+    hp7475a = "hp7475a"
+    hp7440a = "hp7440a"
+    hp7550 = "hp7550"
+    dxy = "dxy"
+    sketchmate = "sketchmate"
+    artisan = "artisan"
+    dmp_161 = "dmp_161"
+
+
+@dataclass
+class HPGLConfig:
+    device: HPGLDevice = MISSING
+    velocity_cm_s: Optional[int] = MISSING
+
+
+@dataclass
+class GCodeConfig:
+    start: list[str] = MISSING
+    pen_up: list[str] = MISSING
+    pen_down: list[str] = MISSING
+    end: list[str] = MISSING
+    draw_feed_mm_min: float = MISSING
+    travel_feed_mm_min: float = MISSING
+    vertical_flip: bool = MISSING
+
+
+@dataclass
+class PlotConfig:
+    paper: PaperSize = MISSING
+    orientation: Orientation = MISSING
+    size_mm: Optional[list[float]] = MISSING
+    margin_mm: float = MISSING
+    linesort: bool = MISSING
+    pen_width_mm: float = MISSING
+    hpgl: HPGLConfig = MISSING
+    gcode: GCodeConfig = MISSING
+
+
+@dataclass
+class PlotterConfig(BackendConfig):
+    """``robot=plotter``: the strokes as files for a pen plotter, no arm."""
+
+    plot: PlotConfig = MISSING
 
 
 @dataclass
@@ -609,7 +681,7 @@ class SketchConfig:
 class ExecuteRoot(RunConfig):
     data: DataConfig = MISSING
     expert: ExpertConfig = MISSING
-    robot: RobotConfig = MISSING
+    robot: BackendConfig = MISSING  # RobotConfig (an arm) or PlotterConfig (a pen plotter)
     sketch: SketchConfig = MISSING
     policy: Policy = MISSING
     checkpoint: Optional[str] = MISSING
@@ -618,6 +690,7 @@ class ExecuteRoot(RunConfig):
 
 
 ConfigStore.instance().store(group="robot", name="schema", node=RobotConfig)
+ConfigStore.instance().store(group="robot", name="plotter_schema", node=PlotterConfig)
 ConfigStore.instance().store(name="execute_schema", node=ExecuteRoot)
 
 ROBOT_POSITIVE = (
@@ -676,3 +749,48 @@ def robot_errors(cfg: DictConfig) -> list[str]:
         if not 0 < view.fov_deg < 180:
             errors.append(f"{where}.fov_deg={view.fov_deg}: expected a vertical field of view in (0, 180) degrees")
     return errors
+
+
+PLOT_POSITIVE = ("robot.plot.pen_width_mm", "robot.plot.hpgl.velocity_cm_s", "robot.plot.gcode.draw_feed_mm_min",
+                 "robot.plot.gcode.travel_feed_mm_min")
+
+
+def plot_errors(cfg: DictConfig) -> list[str]:
+    """Checks of ``robot=plotter``: positive speeds, a paper with room inside the margin, a device that takes it."""
+    plot = OmegaConf.select(cfg, "robot.plot")
+    if plot is None:
+        return []
+    errors: list[str] = []
+    for key in PLOT_POSITIVE:
+        _check(errors, cfg, key, _positive, "a number > 0")
+    _check(errors, cfg, "robot.plot.margin_mm", _non_negative, "a number >= 0")
+    paper, size = plot.paper.value, plot.size_mm
+    if paper == "custom" and not _vector(2, positive=True)(size):
+        errors.append(f"robot.plot.size_mm={size!r}: robot.plot.paper=custom expects [width, height] in mm, both > 0")
+    elif paper != "custom" and size is not None:
+        errors.append(f"robot.plot.size_mm={list(size)!r} with robot.plot.paper={paper}: "
+                      "expected size_mm=null, or paper=custom to use it")
+    elif 2 * plot.margin_mm >= min(paper_size_mm(plot)):
+        errors.append(f"robot.plot.margin_mm={plot.margin_mm}: leaves no room on {paper} paper "
+                      f"({' x '.join(f'{side:g}' for side in paper_size_mm(plot))} mm); expected less than half its short side")
+    device = plot.hpgl.device.value
+    if device != "generic" and not errors:
+        from vpype import config_manager
+
+        papers = config_manager.get_plotter_config(device).paper_configs
+        if not any(paper in (known.name, *known.aka_names) for known in papers):
+            listed = ", ".join(known.name for known in papers)
+            errors.append(f"robot.plot.hpgl.device={device} has no {paper} paper (its papers: {listed}); "
+                          "expected one of them, or robot.plot.hpgl.device=generic")
+    return errors
+
+
+def paper_size_mm(plot: DictConfig) -> tuple[float, float]:
+    """(width, height) of ``robot.plot``'s paper in millimetres, turned to its ``orientation``."""
+    if plot.paper.value == "custom":
+        short, long = sorted(float(side) for side in plot.size_mm)
+    else:
+        from vpype import PAGE_SIZES, convert_length
+
+        short, long = sorted(side / convert_length("mm") for side in PAGE_SIZES[plot.paper.value])
+    return (short, long) if plot.orientation.value == "portrait" else (long, short)

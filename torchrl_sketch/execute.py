@@ -1,4 +1,4 @@
-"""TEO draws a sketch: ``python -m torchrl_sketch.execute [robot=sapien|kinematic] [sketch.category=...] [sketch.file=PATH]``.
+"""TEO draws a sketch: ``python -m torchrl_sketch.execute [robot=sapien|kinematic|plotter] [sketch.category=...] [sketch.file=PATH]``.
 
 Reference (a Quick, Draw! drawing, or the user's own ndjson / SVG / PNG / JPEG file) -> waypoints
 (the agent redrawing it, the expert's plan, or a ``waypoints.json``) -> robot cartesian gridmap
@@ -7,7 +7,8 @@ kinematics only (``robot=kinematic``). Everything lands in the Hydra run directo
 plot, the executed sketch (84 px and high resolution), the camera video (MP4 and GIF) with a
 contact sheet of key frames, the joint trajectory, the strokes as SVG, the end-effector path as CSV
 and ``metrics.json`` (similarities, tracking error in mm, pen contact, penetration, joint speeds,
-collisions, timings).
+collisions, timings). ``robot=plotter`` hands the waypoints to a pen plotter instead
+(:data:`PEN_BACKENDS`: ``plot.svg``, ``plot.hpgl``, ``plot.gcode``; docs/plotter.md).
 
 As a function (for a web service or a notebook): ``run(compose_config("execute", overrides), out_dir)``
 returns the metrics dict and writes the same files into ``out_dir``.
@@ -177,6 +178,19 @@ def reference_drawing(cfg: DictConfig) -> tuple[Drawing, str]:
 
 
 # ------------------------------------------------------------------------------------- the run
+def sketch_waypoints(cfg: DictConfig) -> tuple[int, np.ndarray, np.ndarray, str, str]:
+    """``(canvas size, waypoints, reference canvas, label, source)``: the ``waypoints`` file, or the policy redrawing the sketch."""
+    if cfg.waypoints:
+        size, waypoints = load_waypoints_json(cfg.waypoints)
+        reference, label, source = commanded_canvas(waypoints, size), Path(cfg.waypoints).name, "waypoints"
+    else:
+        drawing, label = reference_drawing(cfg)
+        size, reference, source = cv.CANVAS_SIZE, rasterize(drawing, cv.CANVAS_SIZE), cfg.policy.value
+        waypoints = POLICIES[source](drawing, cfg)
+    log.info("sketch: %s, waypoints from %s (%d moves)", label, source, len(waypoints) - 1)
+    return size, waypoints, reference, label, source
+
+
 def run(cfg: DictConfig, out_dir: str | Path, progress: Callable[[str], None] = lambda stage: None) -> dict:
     """Check the config, plan, solve, execute and write every output of one sketch into ``out_dir``.
 
@@ -188,21 +202,17 @@ def run(cfg: DictConfig, out_dir: str | Path, progress: Callable[[str], None] = 
     from torchrl_sketch.robot import outputs
 
     out_dir = start_run(cfg, Path(out_dir))
+    if cfg.robot.name in PEN_BACKENDS:
+        return run_pen_backend(cfg, out_dir, progress)
     gridmap = make_gridmap(cfg.robot, cv.CANVAS_SIZE)
     sim_config = make_sim_config(cfg.robot) if cfg.robot.simulate else None
     if sim_config is not None:
         from torchrl_sketch.robot.scene import check_render_request
 
         check_render_request(sim_config)
-    if cfg.waypoints:
-        size, waypoints = load_waypoints_json(cfg.waypoints)
-        reference, label, source = commanded_canvas(waypoints, size), Path(cfg.waypoints).name, "waypoints"
+    size, waypoints, reference, label, source = sketch_waypoints(cfg)
+    if size != cv.CANVAS_SIZE:
         gridmap = make_gridmap(cfg.robot, size)
-    else:
-        drawing, label = reference_drawing(cfg)
-        size, reference, source = cv.CANVAS_SIZE, rasterize(drawing, cv.CANVAS_SIZE), cfg.policy.value
-        waypoints = POLICIES[source](drawing, cfg)
-    log.info("sketch: %s, waypoints from %s (%d moves)", label, source, len(waypoints) - 1)
     progress("planning")
     commanded = commanded_canvas(waypoints, size)
     arm = TeoArm(resolve_path(cfg.robot.urdf))
@@ -278,6 +288,37 @@ def run(cfg: DictConfig, out_dir: str | Path, progress: Callable[[str], None] = 
     outputs.write_svg(waypoints, out_dir / "strokes.svg", size, gridmap.cell_size)
     outputs.write_end_effector_csv(out_dir / "end_effector_path.csv", states, targets, reached, gridmap)
     outputs.write_joint_csv(out_dir / "joint_trajectory.csv", ik.q.detach().numpy(), arm.joint_names)
+    (out_dir / "waypoints.json").write_text(json.dumps({"canvas_size": size, "waypoints": waypoints.tolist()}))
+    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    log.info("metrics: %s", json.dumps(metrics))
+    return metrics
+
+
+# --------------------------------------------------------- backends without an arm (pen plotters)
+def _plotter(waypoints: np.ndarray, robot_cfg: DictConfig, out_dir: Path) -> dict:
+    from torchrl_sketch.robot.plotter import write_plot
+
+    return write_plot(waypoints, robot_cfg.plot, out_dir)
+
+
+# robot.name -> backend(waypoints, robot config, out_dir) -> its metrics; it writes its own files.
+PEN_BACKENDS: dict[str, Callable[[np.ndarray, DictConfig, Path], dict]] = {"plotter": _plotter}
+
+
+def run_pen_backend(cfg: DictConfig, out_dir: Path, progress: Callable[[str], None]) -> dict:
+    """The waypoints of ``cfg`` handed to the ``robot.name`` backend of :data:`PEN_BACKENDS` (no IK, no simulation).
+
+    Besides the backend's files, ``out_dir`` gets ``waypoints.json``, ``waypoints.png`` and ``metrics.json``.
+    """
+    size, waypoints, reference, label, source = sketch_waypoints(cfg)
+    progress("writing outputs")
+    commanded = commanded_canvas(waypoints, size)
+    metrics = {
+        "sketch": label, "source": source, "robot": cfg.robot.name, "moves": int(len(waypoints) - 1),
+        "commanded_similarity_to_reference": float(cv.similarity(torch.from_numpy(commanded), torch.from_numpy(reference))),
+        **PEN_BACKENDS[cfg.robot.name](waypoints, cfg.robot, out_dir),
+    }
+    sketch_figure(out_dir / "waypoints.png", reference, commanded, waypoints, f"{label}: {source}")
     (out_dir / "waypoints.json").write_text(json.dumps({"canvas_size": size, "waypoints": waypoints.tolist()}))
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
     log.info("metrics: %s", json.dumps(metrics))
