@@ -23,7 +23,10 @@ def main(cfg: DictConfig) -> None:
     run_dir = start_run(cfg, Path(HydraConfig.get().runtime.output_dir))
     app = create_app(cfg, run_dir)
     log.info("open http://%s:%d/ in a browser (robot jobs write into %s)", cfg.host, cfg.port, run_dir / "jobs")
-    uvicorn.run(app, host=cfg.host, port=cfg.port, log_config=None)
+    try:
+        uvicorn.run(app, host=cfg.host, port=cfg.port, log_config=None)
+    finally:  # the app's shutdown stops the robot jobs; a second Ctrl-C skips it, so stop them here too
+        app.state.jobs.stop()
 
 
 if __name__ == "__main__":

@@ -5,14 +5,22 @@ outputs: video, SVG, end-effector CSV, waypoints JSON...) in a process of its ow
 fork server that has already imported the robot stack. A job that raises, crashes the simulator or
 runs past ``timeout_s`` is reported failed with its reason; the server process is never touched.
 At most ``max_jobs`` jobs are queued or running at once; :meth:`RobotJobs.submit` refuses more.
+
+Each job process leads a process group of its own, so ending a job ends whatever it started too, and
+it dies with the fork server (Linux), which itself ends with the server. Stopping the server
+(:meth:`RobotJobs.stop`: SIGTERM, Ctrl-C) cancels the queued and running jobs. Every job keeps its
+state in ``<job dir>/job.json``.
 """
 
 from __future__ import annotations
 
 import logging
 import multiprocessing
+import os
 import queue
 import secrets
+import signal
+import sys
 import threading
 import time
 from multiprocessing import forkserver
@@ -40,8 +48,16 @@ STAGE_PROGRESS = {
 }
 """Where the progress bar stands when :func:`torchrl_sketch.execute.run` reports each stage."""
 
-DOWNLOADS = {"svg": "strokes.svg", "end_effector_csv": "end_effector_path.csv", "waypoints_json": "waypoints.json"}
-"""The outputs of ``execute.run`` the page offers for download, by the name it shows."""
+DOWNLOADS = {
+    "svg": "strokes.svg", "end_effector_csv": "end_effector_path.csv", "waypoints_json": "waypoints.json",
+    "plot_svg": "plot.svg", "plot_hpgl": "plot.hpgl", "plot_gcode": "plot.gcode",  # robot=plotter
+}
+"""The outputs of ``execute.run`` the page offers for download, by the name it shows (those a job wrote)."""
+STOP_JOIN_S = 30.0
+"""How long :meth:`RobotJobs.stop` waits for the worker: a job being forked by a fork server still importing the robot stack."""
+
+
+CANCELLED = "the server was stopped before the robot job finished"
 
 
 class QueueFull(Exception):
@@ -55,7 +71,7 @@ class Job:
     id: str
     directory: Path
     status: str = "queued"
-    """``queued`` -> ``running`` -> ``done`` | ``failed``."""
+    """``queued`` -> ``running`` -> ``done`` | ``failed`` | ``cancelled`` (the server stopped)."""
     stage: str = "queued"
     progress: float = 0.0
     error: str | None = None
@@ -70,6 +86,11 @@ class Job:
     @property
     def active(self) -> bool:
         return self.status in ("queued", "running")
+
+    def record(self) -> dict[str, Any]:
+        """What ``job.json`` holds: the state, and the times as Unix seconds."""
+        return {"job": self.id, "status": self.status, "stage": self.stage, "error": self.error, "pid": self.pid,
+                "submitted": self.submitted, "started": self.started, "finished": self.finished}
 
     def describe(self, file_url: str) -> dict[str, Any]:
         """The job as JSON; ``file_url`` is formatted with ``name`` to link each output file."""
@@ -96,7 +117,18 @@ class Job:
 
 
 def execute_job(config: DictConfig, directory: str, connection) -> None:
-    """The job process: ``execute.run`` with the job's config, reporting stages and the outcome on ``connection``."""
+    """The job process: ``execute.run`` with the job's config, reporting stages and the outcome on ``connection``.
+
+    It first leads a new session (so :func:`kill_job` reaches its own children, such as the video
+    encoder, and a terminal's Ctrl-C reaches only the server, which ends the job itself) and, on Linux,
+    asks to be killed when the fork server that forked it ends.
+    """
+    os.setsid()
+    if sys.platform == "linux":
+        import ctypes
+
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
     from torchrl_sketch.execute import run
 
     try:
@@ -107,6 +139,14 @@ def execute_job(config: DictConfig, directory: str, connection) -> None:
         connection.send(("failed", f"{type(error).__name__}: {error}"))
     finally:
         connection.close()
+
+
+def kill_job(process: multiprocessing.Process) -> None:
+    """SIGKILL the job's process group (the job and all it started); the process alone if it has no group yet."""
+    try:
+        os.killpg(process.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):  # not yet its own group leader, or already gone
+        process.kill()
 
 
 class RobotJobs:
@@ -125,7 +165,7 @@ class RobotJobs:
         self._context = multiprocessing.get_context("forkserver")
         self._context.set_forkserver_preload([__name__, "torchrl_sketch.execute"])
         self._thread = threading.Thread(target=self._work, name="robot-jobs", daemon=True)
-        self._current: multiprocessing.Process | None = None
+        self._stopping = threading.Event()
 
     def start(self) -> None:
         """Start the worker thread and the fork server (it imports the robot stack while nobody waits)."""
@@ -133,12 +173,16 @@ class RobotJobs:
         self._thread.start()
 
     def stop(self) -> None:
-        """Stop taking jobs and end the running one."""
-        self._queue.put(None)
-        process = self._current
-        if process is not None and process.is_alive():
-            process.kill()
-        self._thread.join(timeout=10)
+        """Cancel the queued jobs, end the running one with all it started, and the worker; safe to call again.
+
+        The worker sees the stop within a poll (0.2 s) of its job and kills the job's process group;
+        a job still being forked is killed as soon as it exists.
+        """
+        if not self._stopping.is_set():
+            self._stopping.set()
+            self._queue.put(None)
+        if self._thread.is_alive():
+            self._thread.join(timeout=STOP_JOIN_S)
 
     def submit(self, waypoints: np.ndarray, canvas_size: int, drawing: list) -> Job:
         """Queue a job for ``waypoints`` (rows ``(x, y, pen_down)``); raises :class:`QueueFull`."""
@@ -155,6 +199,7 @@ class RobotJobs:
         job.directory.mkdir(parents=True)
         write_json_atomic(job.directory / "waypoints.json", {"canvas_size": canvas_size, "waypoints": np.asarray(waypoints).tolist()})
         write_json_atomic(job.directory / "drawing.json", {"drawing": drawing})
+        write_json_atomic(job.directory / "job.json", job.record())
         self._queue.put(job)
         return job
 
@@ -169,6 +214,9 @@ class RobotJobs:
 
     def _work(self) -> None:
         while (job := self._queue.get()) is not None:
+            if self._stopping.is_set():
+                self._finish(job, error=CANCELLED, status="cancelled")
+                continue
             try:
                 self._run(job)
             except Exception as error:  # noqa: BLE001 - a job never ends the worker
@@ -179,17 +227,21 @@ class RobotJobs:
         config = OmegaConf.merge(self.execute_config, {"waypoints": str(job.directory / "waypoints.json")})
         record_run(job.directory, to_container(config), seed=int(config.get("seed", 0)))
         job.status, job.started = "running", time.time()
+        write_json_atomic(job.directory / "job.json", job.record())
         self._set_stage(job, "starting")
         receiver, sender = self._context.Pipe(duplex=False)
         process = self._context.Process(target=execute_job, args=(config, str(job.directory), sender), name=f"robot-job-{job.id}", daemon=True)
         process.start()
         sender.close()
-        self._current, job.pid = process, process.pid
+        job.pid = process.pid
         deadline = time.monotonic() + self.timeout_s
         outcome: tuple = ()
         while not outcome:
-            if time.monotonic() > deadline:
-                process.kill()
+            if self._stopping.is_set():
+                kill_job(process)
+                outcome = ("cancelled", CANCELLED)
+            elif time.monotonic() > deadline:
+                kill_job(process)
                 outcome = ("failed", f"the robot job ran longer than jobs.timeout_s={self.timeout_s:g} s and was stopped")
             elif receiver.poll(0.2):
                 try:
@@ -203,23 +255,23 @@ class RobotJobs:
                 else:
                     outcome = message
         process.join(10)
-        self._current = None
         receiver.close()
         if outcome[0] == "done":
             self._finish(job, metrics=outcome[1])
         else:
-            self._finish(job, error=outcome[1])
+            self._finish(job, error=outcome[1], status=outcome[0])
 
     def _set_stage(self, job: Job, stage: str) -> None:
         job.stage = stage
         job.progress = max(job.progress, STAGE_PROGRESS.get(stage, job.progress))
         log.info("robot job %s: %s", job.id, stage)
 
-    def _finish(self, job: Job, metrics: dict | None = None, error: str | None = None) -> None:
+    def _finish(self, job: Job, metrics: dict | None = None, error: str | None = None, status: str = "failed") -> None:
         if error is None:
             job.files = {path.name: path for path in sorted(job.directory.iterdir()) if path.is_file()}
             job.metrics, job.status, job.stage, job.progress = metrics, "done", "done", 1.0
         else:
-            job.error, job.status, job.stage = error, "failed", "failed"
-            log.warning("robot job %s failed: %s", job.id, error)
+            job.error, job.status, job.stage = error, status, status
+            log.warning("robot job %s %s: %s", job.id, status, error)
         job.finished = time.time()
+        write_json_atomic(job.directory / "job.json", job.record())
