@@ -40,6 +40,7 @@ batching:
 # torchrl_sketch.execute.run on the agent's waypoints with conf/execute.yaml, robot=<robot> and overrides.
 jobs:
   robot: sapien           # conf/robot/<robot>.yaml: sapien (simulated; video where a Vulkan device exists) | kinematic (IK only)
+                          # | plotter (files for a pen plotter: plot.svg, plot.hpgl, plot.gcode; docs/plotter.md)
   overrides: []           # more overrides of conf/execute.yaml, e.g. 'jobs.overrides=["robot.sim.camera_fps=5"]'
   max_jobs: 4             # jobs queued or running; beyond, 429
   timeout_s: 600          # a job running longer is stopped and reported failed

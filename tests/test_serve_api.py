@@ -5,6 +5,7 @@ from __future__ import annotations
 import base64
 import json
 import os
+import re
 import signal
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -253,3 +254,20 @@ def test_failing_and_crashing_jobs_are_reported_and_the_server_keeps_serving(tmp
         assert client.post("/api/redraw", json=LINE).status_code == 200
         again = wait_for_job(client, client.post("/api/execute", json=LINE).json()["job"])
         assert again["status"] == "failed"  # the worker goes on with the next job
+
+
+def test_a_plotter_job_links_its_svg_hpgl_and_gcode(tmp_path_factory, flower):
+    app, running = serve(tmp_path_factory, "jobs.robot=plotter")
+    with running as url, httpx.Client(base_url=url, timeout=120) as client:
+        assert client.get("/api/info").json()["robot"] == "plotter"
+        job = wait_for_job(client, client.post("/api/execute", json=drawing_json(flower)).json()["job"])
+        assert job["status"] == "done" and job["stage"] == "done", job
+        metrics = job["metrics"]
+        assert metrics["robot"] == "plotter" and metrics["strokes"] > 0 and metrics["pen_up_travel_mm"] > 0
+        assert set(job["downloads"]) == {"plot_svg", "plot_hpgl", "plot_gcode", "waypoints_json"}
+        svg, hpgl, gcode = (client.get(job["downloads"][key]) for key in ("plot_svg", "plot_hpgl", "plot_gcode"))
+        assert 'width="21.0cm"' in svg.text and len(re.findall(r"<(?:line|polyline|polygon) ", svg.text)) == metrics["strokes"]
+        assert hpgl.text.startswith("IN;") and hpgl.text.count("PD") == metrics["strokes"]
+        assert gcode.text.startswith("G21\nG90\n") and gcode.text.count("M3 S90") == metrics["strokes"]
+        record = json.loads((app.state.jobs.get(job["job"]).directory / "job.json").read_text())
+        assert record["status"] == "done" and record["finished"] >= record["started"]

@@ -84,11 +84,12 @@ def test_a_stop_signal_while_robot_jobs_run_ends_every_process_and_cancels_the_j
         assert wait_for_stage(url, running, stage)["stage"] == stage
         assert len(marked_processes(token)) >= 2  # the server and its fork server at least
         server.send_signal(signal_number)
+        signalled = time.monotonic()
         server.wait(timeout=DEADLINE_S)
-        deadline = time.monotonic() + DEADLINE_S
-        while (left := marked_processes(token)) and time.monotonic() < deadline:
-            time.sleep(0.5)
+        while (left := marked_processes(token)) and time.monotonic() < signalled + DEADLINE_S:
+            time.sleep(0.2)
         assert not left, f"still running {DEADLINE_S} s after {signal_number.name}: {[(p.pid, p.cmdline()[:4]) for p in left]}"
+        print(f"{signal_number.name}: no process left {time.monotonic() - signalled:.1f} s after the signal")
     finally:
         for process in marked_processes(token):
             process.kill()

@@ -272,6 +272,24 @@ function showVideo(job) {
   frame.hidden = false;
 }
 
+// A pen plotter's job (robot=plotter): its paper as the picture, the plot files, strokes and pen-up travel.
+function showPlot(job) {
+  const d = job.downloads || {};
+  for (const [id, key] of [["download-svg", "svg"], ["download-csv", "end_effector_csv"]]) $(id).hidden = !d[key];
+  $("plot-downloads").hidden = !d.plot_svg;
+  $("executed-caption").textContent = d.plot_svg ? "the plot on its paper (plot.svg)" : "ink TEO left on the board";
+  $("executed").alt = d.plot_svg ? "the plot on its paper" : "the sketch TEO executed";
+  if (!d.plot_svg) return;
+  $("download-plot-svg").href = d.plot_svg;
+  $("download-plot-hpgl").href = d.plot_hpgl || "";
+  $("download-plot-gcode").href = d.plot_gcode || "";
+  $("executed").src = d.plot_svg;
+  $("executed-figure").hidden = false;
+  const m = job.metrics;
+  $("robot-scores").textContent = `${m.strokes} strokes, ${m.drawn_length_mm.toFixed(0)} mm of ink, ` +
+    `${m.pen_up_travel_mm.toFixed(0)} mm pen-up travel on ${m.paper} paper` + (m.linesort ? " (linesorted)" : "");
+}
+
 function showJob(job) {
   if (job.status === "done") {
     setProgress(1, "");
@@ -288,9 +306,10 @@ function showJob(job) {
     $("download-csv").href = d.end_effector_csv || "";
     $("download-waypoints").href = d.waypoints_json || "";
     $("downloads").hidden = false;
-  } else if (job.status === "failed") {
+    showPlot(job);
+  } else if (job.status === "failed" || job.status === "cancelled") {
     setProgress(1, "failed");
-    $("stage").textContent = `The robot job failed: ${job.error}`;
+    $("stage").textContent = `The robot job ${job.status === "failed" ? "failed" : "was cancelled"}: ${job.error}`;
   } else {
     setProgress(Math.max(job.progress, 0.02), "running");
     $("stage").textContent = `${job.status === "queued" ? "Waiting for the robot" : job.stage}… ${job.elapsed_s.toFixed(0)} s`;
@@ -312,7 +331,7 @@ $("teo").addEventListener("click", async () => {
     for (;;) {
       const status = await api(`/api/jobs/${job}`);
       showJob(status);
-      if (status.status === "done" || status.status === "failed") break;
+      if (["done", "failed", "cancelled"].includes(status.status)) break;
       await new Promise((resolve) => setTimeout(resolve, JOB_POLL_MS));
     }
   } catch (error) {
@@ -332,7 +351,8 @@ async function start() {
   try {
     const info = await api("/api/info");
     $("categories").textContent = info.categories.join(", ");
-    $("robot-mode").textContent = info.robot === "sapien" ? "simulated in SAPIEN" : `robot=${info.robot}`;
+    $("robot-mode").textContent = info.robot === "sapien" ? "simulated in SAPIEN"
+      : info.robot === "plotter" ? "pen plotter: SVG, HPGL, G-code" : `robot=${info.robot}`;
   } catch (error) {
     showMessage(`The server did not answer: ${error.message}`);
   }
