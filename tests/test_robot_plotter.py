@@ -199,3 +199,17 @@ def test_paper_margin_and_device_mismatches_fail_at_composition_saying_what_is_e
         compose_config("execute", ["robot=plotter", "robot.plot.size_mm=[100,100]"])
     with pytest.raises(ConfigError, match=r"robot.plot.hpgl.device=hp7440a has no a3 paper \(its papers: a4\)"):
         compose_config("execute", ["robot=plotter", "robot.plot.paper=a3", "robot.plot.hpgl.device=hp7440a"])
+
+
+@pytest.mark.parametrize("waypoints, message", [
+    ([[10, 10, 0], [20, 20, 0]], "the waypoints hold no pen-down move: there is nothing to plot"),
+    ([[10, 10, 0], [10, 10, 1]], r"every pen-down move of the waypoints is at the point \[10, 10\]"),
+])
+def test_waypoints_with_nothing_to_scale_are_refused_saying_why(tmp_path, waypoints, message):
+    from torchrl_sketch.execute import run
+
+    path = tmp_path / "waypoints.json"
+    path.write_text(json.dumps({"canvas_size": 84, "waypoints": waypoints}))
+    with pytest.raises(ValueError, match=message):
+        run(compose_config("execute", ["robot=plotter", f"waypoints={path}"]), tmp_path / "run")
+    assert not (tmp_path / "run" / "plot.svg").exists()
