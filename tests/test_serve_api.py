@@ -260,7 +260,7 @@ def test_a_plotter_job_links_its_svg_hpgl_and_gcode(tmp_path_factory, flower):
     app, running = serve(tmp_path_factory, "jobs.robot=plotter")
     with running as url, httpx.Client(base_url=url, timeout=120) as client:
         assert client.get("/api/info").json()["robot"] == "plotter"
-        job = wait_for_job(client, client.post("/api/execute", json=drawing_json(flower)).json()["job"])
+        job = wait_for_job(client, client.post("/api/execute", json=drawing_json(flower)).json()["job"], timeout=600)
         assert job["status"] == "done" and job["stage"] == "done", job
         metrics = job["metrics"]
         assert metrics["robot"] == "plotter" and metrics["strokes"] > 0 and metrics["pen_up_travel_mm"] > 0

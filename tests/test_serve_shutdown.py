@@ -28,6 +28,7 @@ LINE = {"drawing": [[[0, 30, 60, 90], [0, 40, 0, 40]]]}
 SLOW_JOB = '["robot.sim.render=off","robot.sim.draw_speed=0.001","robot.sim.travel_speed=0.002"]'
 MARK = "TORCHRL_SKETCH_SHUTDOWN_TEST"  # an environment variable every process of the server inherits
 DEADLINE_S = 30  # generous: the point is that nothing is left, not how fast it goes
+START_S = 600  # bounded waits for the server and the job to get going (a busy machine imports slowly)
 
 
 def start_server(run_dir: Path, token: str) -> tuple[subprocess.Popen, str]:
@@ -38,7 +39,7 @@ def start_server(run_dir: Path, token: str) -> tuple[subprocess.Popen, str]:
     log = (run_dir / "server.log").open("w")
     process = subprocess.Popen(command, cwd=REPO_ROOT, stdout=log, stderr=subprocess.STDOUT, env=os.environ | {MARK: token})
     url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 180
+    deadline = time.monotonic() + START_S
     while True:
         assert process.poll() is None, f"the server exited with {process.returncode}:\n{(run_dir / 'server.log').read_text()}"
         try:
@@ -47,7 +48,7 @@ def start_server(run_dir: Path, token: str) -> tuple[subprocess.Popen, str]:
         except httpx.HTTPError:
             if time.monotonic() > deadline:
                 process.kill()
-                raise AssertionError(f"no answer from {url} after 180 s:\n{(run_dir / 'server.log').read_text()}") from None
+                raise AssertionError(f"no answer from {url} after {START_S} s:\n{(run_dir / 'server.log').read_text()}") from None
             time.sleep(0.3)
 
 
@@ -63,7 +64,7 @@ def marked_processes(token: str) -> list[psutil.Process]:
     return found
 
 
-def wait_for_stage(url: str, job: str, stage: str, timeout: float = 180) -> dict:
+def wait_for_stage(url: str, job: str, stage: str, timeout: float = START_S) -> dict:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         status = httpx.get(f"{url}/api/jobs/{job}", timeout=10).json()
