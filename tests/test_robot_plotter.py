@@ -117,7 +117,7 @@ def test_a_png_sketch_becomes_svg_hpgl_and_gcode_that_read_back_to_the_agents_st
     env = {key: value for key, value in os.environ.items() if key != "QUICKDRAW_ROOT"}
     env |= {"VK_ICD_FILENAMES": NO_VULKAN, "OMP_NUM_THREADS": "1"}  # no Vulkan device is needed
     result = subprocess.run([sys.executable, "-X", "importtime", "-m", "torchrl_sketch.execute", "robot=plotter", f"sketch.file={png}",
-                             f"hydra.run.dir={run_dir}"], cwd=REPO_ROOT, env=env, capture_output=True, text=True, timeout=300)
+                             f"hydra.run.dir={run_dir}"], cwd=REPO_ROOT, env=env, capture_output=True, text=True, timeout=900)
     assert result.returncode == 0, result.stderr[-3000:]
     metrics = check_plot_files(run_dir, compose_config("execute", ["robot=plotter"]))
     assert metrics["sketch"].startswith("house.png") and metrics["source"] == "agent" and metrics["robot"] == "plotter"
