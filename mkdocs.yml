@@ -80,7 +80,7 @@ nav:
   - Robot execution: robot.md
   # >>> Pages still to come go here, each uncommented when its file exists in docs/:
   # - Other arms: arms.md
-  # - Plotter: plotter.md
+  - Pen plotters: plotter.md
   # - Classifier: classifier.md
   # <<<
   - Data: data.md
