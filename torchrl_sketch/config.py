@@ -58,7 +58,7 @@ class LoggerBackend(str, Enum):
 @dataclass
 class DataConfig:
     root: Optional[str] = MISSING
-    train_categories: list[str] = MISSING
+    train_categories: Any = MISSING  # a list of names | "all" (expanded in validate)
     test_categories: list[str] = MISSING
     test_fraction: float = MISSING
     train_size: int = MISSING
@@ -96,6 +96,9 @@ class ModelConfig:
 class ClassifierModelConfig:
     channels: list[int] = MISSING
     dropout: float = MISSING
+    input_pool: int = MISSING
+    first_kernel: int = MISSING
+    first_stride: int = MISSING
 
 
 @dataclass
@@ -113,6 +116,10 @@ class ClassifierAugmentConfig:
     stroke_prefix_prob: float = MISSING
     max_shift: int = MISSING
     empty_prob: float = MISSING
+    stroke_dropout: float = MISSING
+    stroke_jitter: int = MISSING
+    max_scale: float = MISSING
+    max_rotation_deg: float = MISSING
 
 
 @dataclass
@@ -439,7 +446,8 @@ POSITIVE = (
     "pretrain.dagger.dataset_cap", "expert.min_gain", "collector.num_envs",
     "collector.frames_per_batch", "logger.log_interval", "eval.per_category", "classifier.train.steps",
     "classifier.train.batch_size", "classifier.train.lr", "classifier.eval.batch_size",
-    "data.limit_per_category", "classifier.max_per_category",
+    "data.limit_per_category", "classifier.max_per_category", "classifier.model.input_pool",
+    "classifier.model.first_kernel", "classifier.model.first_stride",
     "max_moves", "guesses", "limits.max_body_bytes", "limits.max_strokes", "limits.max_points",
     "limits.max_abs_coordinate", "batching.max_batch", "batching.max_pending", "jobs.max_jobs", "jobs.timeout_s",
     "jobs.keep",
@@ -448,11 +456,13 @@ NON_NEGATIVE = (
     "data.margin", "dqn.warmup_frames", "dqn.margin.weight", "dqn.margin.margin", "dqn.calibration.ridge",
     "env.step_penalty", "env.pixel_strokes", "dqn.pixel_strokes", "collector.init_random_frames",
     "collector.num_workers", "classifier.train.weight_decay", "classifier.augment.max_shift",
+    "classifier.augment.stroke_jitter", "classifier.augment.max_scale", "classifier.augment.max_rotation_deg",
     "pretrain.style.long_move_bias", "batching.quiet_ms", "batching.max_wait_ms",
 )
 PROBABILITIES = (
     "data.test_fraction", "dqn.gamma", "dqn.epsilon", "dqn.demonstrations.share", "classifier.test_fraction", "classifier.model.dropout",
     "classifier.augment.truncate_prob", "classifier.augment.stroke_prefix_prob", "classifier.augment.empty_prob",
+    "classifier.augment.stroke_dropout",
     "classifier.eval.prefix_fraction", "pretrain.style.lift_probability", "pretrain.style.turn_probability",
     "pretrain.dagger.beta_start", "pretrain.dagger.beta_decay",
 )
@@ -481,6 +491,7 @@ def validate(cfg: DictConfig) -> DictConfig:
     categories = OmegaConf.select(cfg, "classifier.categories")
     if categories is not None and not (categories in ("paper", "all") or OmegaConf.is_list(categories)):
         errors.append(f"classifier.categories={categories!r}: expected 'paper', 'all' or a list of category names")
+    errors.extend(category_errors(cfg))
     errors.extend(robot_errors(cfg))
     _check(errors, cfg, "port", lambda port: 0 <= port <= 65535, "a TCP port in [0, 65535] (0: any free port)")
     robot = OmegaConf.select(cfg, "jobs.robot")
@@ -490,6 +501,45 @@ def validate(cfg: DictConfig) -> DictConfig:
     if errors:
         raise ConfigError("invalid config:\n  " + "\n  ".join(errors))
     return cfg
+
+
+CATEGORY_KEYS = ("data.train_categories", "data.test_categories", "eval.categories", "classifier.categories")
+
+
+def category_errors(cfg: DictConfig) -> list[str]:
+    """Category names without a file under the data root, each listed with the names that have one.
+
+    Expands ``data.train_categories=all`` in place into every category of the data root that is not
+    one of ``data.test_categories`` (sorted), so the run records the list it trained on. Skipped
+    when the data root does not exist (the first load then says so).
+    """
+    if OmegaConf.select(cfg, "data") is None:
+        return []
+    from torchrl_sketch.data.root import available_categories
+
+    try:
+        available = available_categories(cfg.data.root)
+    except FileNotFoundError:
+        return []
+    errors = []
+    train = OmegaConf.select(cfg, "data.train_categories")
+    if train == "all":
+        held_out = set(OmegaConf.select(cfg, "data.test_categories") or [])
+        cfg.data.train_categories = [name for name in available if name not in held_out]
+    elif not OmegaConf.is_list(train):
+        errors.append(f"data.train_categories={train!r}: expected a list of category names or 'all'")
+    known = set(available)
+    for key in CATEGORY_KEYS:
+        names = OmegaConf.select(cfg, key)
+        if not OmegaConf.is_list(names):
+            continue
+        unknown = [name for name in names if name not in known]
+        if unknown:
+            errors.append(
+                f"{key}: unknown categories {unknown}; the data root {cfg.data.root or 'default'} has "
+                f"{len(available)}: {', '.join(available)}"
+            )
+    return errors
 
 
 def _is_device(value) -> bool:

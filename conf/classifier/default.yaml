@@ -15,6 +15,9 @@ checkpoint: null           # where to write it, relative to the repo root; null:
 model:
   channels: [16, 32, 64, 128]   # widths of the 4 conv blocks (5x5 stride 2, then 3x3), each BN + ReLU + 2x2 max pool
   dropout: 0.3                  # before the linear head
+  input_pool: 1                 # average pooling of the canvas before the first convolution (1: none)
+  first_kernel: 5               # the first convolution's kernel ...
+  first_stride: 2               # ... and stride (the others: 3x3, stride 1)
 train:
   steps: 1500              # optimizer steps (one batch each, ~46 passes over the 13 x ~320 train sketches)
   batch_size: 128
@@ -26,6 +29,10 @@ augment:                   # the agent is scored on canvases it is still drawing
   stroke_prefix_prob: 0.5  # of those: the first k of n strokes (k < n), else the first t of T pen moves
   max_shift: 4             # random shift in pixels per axis (the canvas margin)
   empty_prob: 0.02         # empty canvases trained towards the uniform distribution (Theta of a blank ~ 1/C)
+  stroke_dropout: 0.0      # each stroke left out with this probability (never all of them)
+  stroke_jitter: 0         # each stroke moved by up to this many pixels per axis
+  max_scale: 0.0           # each axis scaled by a factor in [1 - max_scale, 1 + max_scale] ...
+  max_rotation_deg: 0.0    # ... and the drawing rotated by up to this many degrees
 eval:
   batch_size: 512
   prefix_fraction: 0.5     # prefix_accuracy: top-1 on test sketches after this fraction of their pen moves

@@ -25,9 +25,14 @@ CHECKPOINT_FORMAT = "torchrl_sketch.classifier/1"
 class SketchClassifier(nn.Module):
     """A small CNN that names the category of a binary ``M x M`` canvas.
 
-    Architecture: a 5x5 stride-2 convolution, then three 3x3 convolutions, each followed by batch
-    norm, ReLU and 2x2 max pooling (84 -> 42 -> 21 -> 10 -> 5 pixels, ``channels`` feature maps),
-    global average pooling, dropout and one linear layer to the category logits.
+    Architecture: an optional ``input_pool x input_pool`` average pooling of the canvas, a
+    ``first_kernel`` convolution with stride ``first_stride``, then 3x3 convolutions, each followed by
+    batch norm, ReLU and 2x2 max pooling (``channels`` feature maps), global average pooling, dropout
+    and one linear layer to the category logits. The 13-category classifier
+    (``conf/classifier/default.yaml``) starts with a 5x5 stride-2 convolution (84 -> 42 -> 21 -> 10 -> 5
+    pixels); the 345-category one (``conf/classifier/all.yaml``) averages 3x3 pixel blocks first
+    (84 -> 28: the 2-pixel lines become grey 1-pixel ones, like Quick, Draw!'s own 28x28 bitmaps), so
+    twice the widths cost about as much as the small network at full resolution.
 
     Why this shape: ``Theta`` is evaluated on every environment of a batch at every step of the last
     phase, on CPU in CI, so the network must score 1024 canvases in under a second on 2 cores; about 100K
@@ -45,6 +50,9 @@ class SketchClassifier(nn.Module):
         channels: Sequence[int] = (16, 32, 64, 128),
         dropout: float = 0.3,
         canvas_size: int = CANVAS_SIZE,
+        input_pool: int = 1,
+        first_kernel: int = 5,
+        first_stride: int = 2,
     ) -> None:
         super().__init__()
         if num_classes < 2:
@@ -55,10 +63,16 @@ class SketchClassifier(nn.Module):
         self.channels = tuple(int(c) for c in channels)
         self.dropout = float(dropout)
         self.canvas_size = int(canvas_size)
-        layers: list[nn.Module] = []
+        self.input_pool, self.first_kernel, self.first_stride = int(input_pool), int(first_kernel), int(first_stride)
+        if min(self.input_pool, self.first_kernel, self.first_stride) < 1:
+            raise ValueError(
+                f"input_pool, first_kernel and first_stride must be >= 1, got "
+                f"{self.input_pool}, {self.first_kernel}, {self.first_stride}"
+            )
+        layers: list[nn.Module] = [nn.AvgPool2d(self.input_pool)] if self.input_pool > 1 else []
         in_channels = 1
         for index, width in enumerate(self.channels):
-            kernel, stride = (5, 2) if index == 0 else (3, 1)
+            kernel, stride = (self.first_kernel, self.first_stride) if index == 0 else (3, 1)
             layers += [
                 nn.Conv2d(in_channels, width, kernel, stride, kernel // 2, bias=False),
                 nn.BatchNorm2d(width),
@@ -82,6 +96,9 @@ class SketchClassifier(nn.Module):
             "channels": list(self.channels),
             "dropout": self.dropout,
             "canvas_size": self.canvas_size,
+            "input_pool": self.input_pool,
+            "first_kernel": self.first_kernel,
+            "first_stride": self.first_stride,
         }
 
 

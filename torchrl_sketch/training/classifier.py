@@ -7,7 +7,8 @@ first strokes, or the first waypoints), shifted by a few pixels. A few empty can
 towards the uniform distribution, so a blank canvas earns ``Theta ~ 1 / num_categories``.
 
 Outputs of :func:`run_classifier_training` in the run directory: the checkpoint (``classifier.pt``
-unless ``classifier.checkpoint`` names another path) with a JSON twin of its config and metrics,
+unless ``classifier.checkpoint`` names another path) with a JSON twin of its command, commit, config
+and metrics,
 ``metrics.json``, ``metrics.csv`` (per-category test figures), ``train_log.csv`` and
 ``confusion_matrix.png``.
 """
@@ -19,6 +20,7 @@ import json
 import math
 import os
 import platform
+import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -42,7 +44,7 @@ from torchrl_sketch.data import (
     split_drawings,
 )
 from torchrl_sketch.models.classifier import SketchClassifier, save_classifier
-from torchrl_sketch.runs import REPO_ROOT
+from torchrl_sketch.runs import REPO_ROOT, git_commit
 
 
 
@@ -84,24 +86,37 @@ def ink_order(int_strokes: Sequence[np.ndarray], canvas_size: int = CANVAS_SIZE)
 
 @dataclass
 class Augmentation:
-    """How training canvases are drawn from the references (see ``conf/classifier/default.yaml``)."""
+    """How training canvases are drawn from the references (see ``conf/classifier/*.yaml``).
+
+    A zero turns an augmentation off and then draws no random numbers for it, so a config without
+    it trains exactly as before it existed.
+    """
 
     truncate_prob: float
     stroke_prefix_prob: float
     max_shift: int
     empty_prob: float
+    stroke_dropout: float
+    stroke_jitter: int
+    max_scale: float
+    max_rotation_deg: float
 
 
 class PrefixCanvases:
     """Canvases of partially or fully redrawn references, built on demand from their ink order.
 
-    Holds only each drawing's inked pixels and their move indices, so even all 345 categories fit
-    in memory; a batch of canvases is a few cheap numpy scatters.
+    Holds only each drawing's inked pixels, their move indices and stroke numbers, so even all 345
+    categories fit in memory (about 200 MB); a batch of canvases is a few cheap numpy scatters, and
+    every augmentation works on those pixels, so no drawing is rasterised twice.
     """
 
     def __init__(self, int_drawings: Sequence[Sequence[np.ndarray]], canvas_size: int = CANVAS_SIZE) -> None:
         self.canvas_size = canvas_size
         self.orders = [ink_order(strokes, canvas_size) for strokes in int_drawings]
+        self.stroke_of_pixel = [
+            np.searchsorted(stroke_ends, steps, side="left").astype(np.int32)
+            for _, steps, stroke_ends, _ in self.orders
+        ]
 
     def __len__(self) -> int:
         return len(self.orders)
@@ -121,10 +136,17 @@ class PrefixCanvases:
     def sample(
         self, indices: Sequence[int], augmentation: Augmentation, rng: np.random.Generator
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Augmented canvases uint8 ``[B, M, M]`` and a bool ``[B]`` mask of the empty ones."""
+        """Augmented canvases uint8 ``[B, M, M]`` and a bool ``[B]`` mask of the empty ones.
+
+        Per canvas, in this order: a prefix of the replay (``truncate_prob``: the first strokes or
+        the first pen moves), strokes left out (``stroke_dropout``, never all), each stroke moved
+        by a few pixels (``stroke_jitter``), a random scale per axis and rotation about the canvas
+        centre (``max_scale``, ``max_rotation_deg``), and a shift of the whole canvas (``max_shift``).
+        """
         size = self.canvas_size
         canvases = np.zeros((len(indices), size, size), np.uint8)
         empty = rng.random(len(indices)) < augmentation.empty_prob
+        centre = (size - 1) / 2.0
         for row, index in enumerate(indices):
             if empty[row]:
                 continue
@@ -135,9 +157,25 @@ class PrefixCanvases:
                     moves = stroke_ends[rng.integers(len(stroke_ends) - 1)]
                 else:
                     moves = rng.integers(1, num_moves + 1)
-            kept = pixels[steps <= moves]
+            kept = steps <= moves
+            strokes = self.stroke_of_pixel[index]
+            if augmentation.stroke_dropout > 0 and len(stroke_ends) > 1:
+                dropped = rng.random(len(stroke_ends)) < augmentation.stroke_dropout
+                if not dropped.all():
+                    kept &= ~dropped[strokes]
+            xs, ys = pixels[kept] % size, pixels[kept] // size
+            if augmentation.stroke_jitter > 0:
+                jitter = rng.integers(-augmentation.stroke_jitter, augmentation.stroke_jitter + 1, size=(len(stroke_ends), 2))
+                xs, ys = xs + jitter[strokes[kept], 0], ys + jitter[strokes[kept], 1]
+            if augmentation.max_scale > 0 or augmentation.max_rotation_deg > 0:
+                scale_x, scale_y = 1.0 + augmentation.max_scale * rng.uniform(-1.0, 1.0, size=2)
+                angle = math.radians(augmentation.max_rotation_deg * rng.uniform(-1.0, 1.0))
+                cos, sin = math.cos(angle), math.sin(angle)
+                dx, dy = (xs - centre) * scale_x, (ys - centre) * scale_y
+                xs = np.rint(centre + cos * dx - sin * dy).astype(np.int64)
+                ys = np.rint(centre + sin * dx + cos * dy).astype(np.int64)
             shift_x, shift_y = rng.integers(-augmentation.max_shift, augmentation.max_shift + 1, size=2)
-            xs, ys = kept % size + shift_x, kept // size + shift_y
+            xs, ys = xs + shift_x, ys + shift_y
             inside = (xs >= 0) & (xs < size) & (ys >= 0) & (ys < size)
             canvases[row, ys[inside], xs[inside]] = 1
         return canvases, empty
@@ -222,28 +260,60 @@ def evaluate(
     predicted = full.argmax(-1)
     theta = full.gather(-1, labels_t.unsqueeze(-1)).squeeze(-1)
     correct, partial_correct = predicted == labels_t, partial.argmax(-1) == labels_t
+    top3_correct = (full.topk(min(3, len(categories)), dim=-1).indices == labels_t.unsqueeze(-1)).any(-1)
     confusion = torch.zeros(len(categories), len(categories), dtype=torch.int64)
     confusion.index_put_((labels_t, predicted), torch.ones_like(labels_t), accumulate=True)
     per_category = {}
     for label, name in enumerate(categories):
         mask = labels_t == label
         count = int(mask.sum())
+        if not count:  # a slice of the categories (evaluate_checkpoint) tests only some
+            continue
         per_category[name] = {
             "test_sketches": count,
-            "accuracy": float(correct[mask].float().mean()) if count else float("nan"),
-            "prefix_accuracy": float(partial_correct[mask].float().mean()) if count else float("nan"),
-            "mean_theta": float(theta[mask].mean()) if count else float("nan"),
+            "accuracy": float(correct[mask].float().mean()),
+            "top3_accuracy": float(top3_correct[mask].float().mean()),
+            "prefix_accuracy": float(partial_correct[mask].float().mean()),
+            "mean_theta": float(theta[mask].mean()),
         }
     return {
         "test_sketches": len(labels),
         "accuracy": float(correct.float().mean()),
+        "top3_accuracy": float(top3_correct.float().mean()),
         "prefix_accuracy": float(partial_correct.float().mean()),
         "prefix_fraction": prefix_fraction,
         "mean_theta": float(theta.mean()),
         "chance": 1.0 / len(categories),
+        "majority_baseline": float(np.bincount(labels, minlength=len(categories)).max() / max(len(labels), 1)),
+        "most_confused": most_confused(confusion.tolist(), categories),
         "per_category": per_category,
         "confusion_matrix": confusion.tolist(),
     }
+
+
+def most_confused(
+    confusion: Sequence[Sequence[int]], categories: Sequence[str], count: int = 20
+) -> list[dict[str, Any]]:
+    """The ``count`` largest off-diagonal cells: which true category is most often called which.
+
+    ``rate`` is the share of the true category's test sketches given that wrong name.
+    """
+    counts = np.asarray(confusion, dtype=np.int64)
+    totals = counts.sum(1)
+    off_diagonal = counts.copy()
+    np.fill_diagonal(off_diagonal, 0)
+    flat = np.argsort(-off_diagonal, axis=None, kind="stable")[:count]
+    pairs = []
+    for true, predicted in zip(*np.unravel_index(flat, counts.shape)):
+        if off_diagonal[true, predicted] == 0:
+            break
+        pairs.append({
+            "true": categories[true],
+            "predicted": categories[predicted],
+            "count": int(counts[true, predicted]),
+            "rate": float(counts[true, predicted] / totals[true]),
+        })
+    return pairs
 
 
 def plot_confusion_matrix(confusion: Sequence[Sequence[int]], categories: Sequence[str], path: Path) -> None:
@@ -255,7 +325,7 @@ def plot_confusion_matrix(confusion: Sequence[Sequence[int]], categories: Sequen
 
     counts = np.asarray(confusion, dtype=np.float64)
     rates = counts / np.maximum(counts.sum(1, keepdims=True), 1)
-    side = max(4.0, 0.45 * len(categories) + 2.0)
+    side = max(4.0, 0.45 * len(categories) + 2.0) if len(categories) <= 40 else 10.0  # beyond 40: no labels
     figure, axes = plt.subplots(figsize=(side, side))
     image = axes.imshow(rates, cmap="Blues", vmin=0.0, vmax=1.0)
     if len(categories) <= 40:
@@ -286,6 +356,16 @@ def write_metrics(metrics: dict[str, Any], run_dir: Path) -> None:
             )
 
 
+def record_metrics(metrics: dict[str, Any]) -> dict[str, Any]:
+    """The metrics a checkpoint and its JSON twin keep: all but the full confusion matrix.
+
+    The matrix (``C x C`` counts, 119K numbers for 345 categories) stays in the run directory's
+    ``metrics.json`` and ``confusion_matrix.png``; ``most_confused`` summarises it here.
+    """
+    test = {key: value for key, value in metrics["test"].items() if key != "confusion_matrix"}
+    return {**metrics, "test": test}
+
+
 def run_classifier_training(cfg: DictConfig, run_dir: str | Path) -> Path:
     """Train the classifier of ``cfg.classifier`` on the train split, test it, save it; returns the checkpoint.
 
@@ -310,6 +390,7 @@ def run_classifier_training(cfg: DictConfig, run_dir: str | Path) -> Path:
             f"classifier.test_fraction={test_fraction} must be >= data.test_fraction={cfg.data.test_fraction}: "
             "the classifier's train split must exclude every sketch the agent is tested on"
         )
+    preparing = time.perf_counter()
     splits = load_splits(root, categories, test_fraction, settings.max_per_category, canvas_size, int(cfg.data.margin))
     (train_strokes, train_labels), (test_strokes, test_labels) = splits["train"], splits["test"]
     for split, labels in (("train", train_labels), ("test", test_labels)):
@@ -321,8 +402,9 @@ def run_classifier_training(cfg: DictConfig, run_dir: str | Path) -> Path:
             )
     train_canvases = PrefixCanvases(train_strokes, canvas_size)
     test_canvases = PrefixCanvases(test_strokes, canvas_size)
+    prepare_seconds = time.perf_counter() - preparing
 
-    model = SketchClassifier(len(categories), settings.model.channels, settings.model.dropout, canvas_size)
+    model = SketchClassifier(len(categories), canvas_size=canvas_size, **OmegaConf.to_container(settings.model, resolve=True))
     model = model.to(device)
     steps, batch_size = int(settings.train.steps), int(settings.train.batch_size)
     optimizer = torch.optim.AdamW(
@@ -333,7 +415,7 @@ def run_classifier_training(cfg: DictConfig, run_dir: str | Path) -> Path:
     labels_t = torch.as_tensor(train_labels)
 
     log_rows, order, cursor = [], rng.permutation(len(train_canvases)), 0
-    started = time.perf_counter()
+    started, started_cpu = time.perf_counter(), time.process_time()
     model.train()
     progress = tqdm(range(1, steps + 1), desc="classifier", unit="step", mininterval=2.0)
     for step in progress:
@@ -353,7 +435,7 @@ def run_classifier_training(cfg: DictConfig, run_dir: str | Path) -> Path:
             accuracy = float((logits.argmax(-1) == labels_t[indices].to(device))[~empty_t].float().mean())
             log_rows.append({"step": step, "loss": loss.item(), "accuracy": accuracy, "lr": schedule.get_last_lr()[0]})
             progress.set_postfix(loss=f"{loss.item():.3f}", acc=f"{accuracy:.3f}")
-    train_seconds = time.perf_counter() - started
+    train_seconds, train_cpu_seconds = time.perf_counter() - started, time.process_time() - started_cpu
 
     test = evaluate(
         model,
@@ -368,7 +450,9 @@ def run_classifier_training(cfg: DictConfig, run_dir: str | Path) -> Path:
         "categories": categories,
         "train_sketches": len(train_canvases),
         "steps": steps,
+        "prepare_seconds": round(prepare_seconds, 1),
         "train_seconds": round(train_seconds, 1),
+        "train_cpu_seconds": round(train_cpu_seconds, 1),  # CPU time of all threads: one core's time at threads=1
         "threads": torch.get_num_threads(),
         "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, torch {torch.__version__}",
         "parameters": sum(p.numel() for p in model.parameters()),
@@ -384,10 +468,12 @@ def run_classifier_training(cfg: DictConfig, run_dir: str | Path) -> Path:
 
     config = to_container(cfg)
     checkpoint = repo_path(settings.checkpoint) if settings.checkpoint else run_dir / "classifier.pt"
-    save_classifier(checkpoint, model.cpu(), categories, config=config, metrics=metrics)
-    checkpoint.with_suffix(".json").write_text(json.dumps({"config": config, "metrics": metrics}, indent=2))
+    record = record_metrics(metrics)
+    save_classifier(checkpoint, model.cpu(), categories, config=config, metrics=record)
+    provenance = {"command": sys.argv, "git": git_commit()}
+    checkpoint.with_suffix(".json").write_text(json.dumps({**provenance, "config": config, "metrics": record}, indent=2))
     print(
-        f"classifier: {len(categories)} categories, test top-1 {test['accuracy']:.3f} "
+        f"classifier: {len(categories)} categories, test top-1 {test['accuracy']:.3f} top-3 {test['top3_accuracy']:.3f} "
         f"(chance {test['chance']:.3f}), prefix top-1 {test['prefix_accuracy']:.3f}, "
         f"mean Theta {test['mean_theta']:.3f}, {train_seconds:.0f} s training -> {checkpoint}"
     )
