@@ -14,7 +14,7 @@ threads: 1                # torch.set_num_threads of the server process
 # Relative paths are relative to the repository root.
 checkpoint: checkpoints/agent_dqn.pt               # the agent that redraws (load_agent)
 classifier:
-  checkpoint: checkpoints/classifier_paper13.pt    # the classifier that guesses (load_classifier)
+  checkpoint: checkpoints/classifier_all.pt        # the classifier that guesses (load_classifier): all 345 categories
 max_moves: 150            # the agent's moves per redraw (Table 2: total_strokes)
 guesses: 3                # categories returned per guess, most probable first
 # The Q-network under bfloat16 autocast: faster for large batches on CPUs with AMX / AVX512-BF16,

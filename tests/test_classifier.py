@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -10,22 +11,32 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from torchrl_sketch.config import compose_config
+from torchrl_sketch.config import ConfigError, compose_config
 from torchrl_sketch import canvas
-from torchrl_sketch.data import PAPER_CATEGORIES, build_references, load_category, rasterize, split_drawings
+from torchrl_sketch.data import PAPER_CATEGORIES, available_categories, build_references, load_category, rasterize, split_drawings
 from torchrl_sketch.envs import SketchEnv
 from torchrl_sketch.models.classifier import (
     ClassifierReward,
     SketchClassifier,
     canvas_input,
+    check_classifier_knows,
     load_classifier,
     load_classifier_reward,
     save_classifier,
 )
-from torchrl_sketch.training.classifier import PrefixCanvases, ink_order, run_classifier_training
+from torchrl_sketch.training.classifier import (
+    Augmentation,
+    PrefixCanvases,
+    evaluate_checkpoint,
+    ink_order,
+    run_classifier_training,
+)
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = REPO_ROOT / "checkpoints" / "classifier_paper13.pt"
+SHIPPED_ALL = REPO_ROOT / "checkpoints" / "classifier_all.pt"
+NO_AUGMENTATION = Augmentation(truncate_prob=0.0, stroke_prefix_prob=0.0, max_shift=0, empty_prob=0.0, stroke_dropout=0.0,
+                               stroke_jitter=0, max_scale=0.0, max_rotation_deg=0.0)
 SMALL_CATEGORIES = ["book", "hammer", "sun", "wine bottle"]
 
 
@@ -221,3 +232,82 @@ def test_shipped_checkpoint_recognises_full_test_sketches_of_its_categories():
     assert accuracy > 0.7 > 5 * chance
     assert float(theta(canvases, labels).mean()) > 0.5
     assert SHIPPED.stat().st_size < 5 * 2**20
+
+
+# ------------------------------------------------------------------------------ every category
+def test_augmented_canvases_leave_out_whole_strokes_and_move_the_rest():
+    drawings = load_category(None, "bicycle", limit=6)
+    strokes = [canvas.fit_to_canvas(d.strokes) for d in drawings]
+    prefixes = PrefixCanvases(strokes)
+    rng = np.random.default_rng(0)
+    indices = list(range(len(drawings)))
+    assert np.array_equal(prefixes.sample(indices, NO_AUGMENTATION, rng)[0], prefixes.full(indices))
+    dropout = dataclasses.replace(NO_AUGMENTATION, stroke_dropout=0.5)
+    left_out = 0
+    for _ in range(5):
+        for index, sampled in zip(indices, prefixes.sample(indices, dropout, rng)[0]):
+            pixels, owner = prefixes.orders[index][0], prefixes.stroke_of_pixel[index]
+            inked = sampled.reshape(-1)[pixels].astype(bool)
+            assert sampled.sum() == inked.sum() > 0  # nothing but the drawing's own pixels
+            for stroke in np.unique(owner):  # each stroke's pixels (those it inks first) all kept or all left out
+                assert inked[owner == stroke].all() or not inked[owner == stroke].any()
+                left_out += not inked[owner == stroke].any()
+    assert left_out > 10
+    affine = dataclasses.replace(NO_AUGMENTATION, max_scale=0.15, max_rotation_deg=10.0)
+    moved = prefixes.sample(indices, affine, rng)[0]
+    full = prefixes.full(indices)
+    overlap = (moved & full).sum((1, 2)) / full.sum((1, 2))
+    assert overlap.mean() < 0.8 and overlap.min() > 0.1, overlap  # moved, still on the same drawing
+
+
+def test_unknown_category_names_fail_at_composition_listing_the_available_ones():
+    available = available_categories(None)
+    for key in ("classifier.categories", "data.train_categories"):
+        with pytest.raises(ConfigError) as error:
+            compose_config("train_classifier", [f"{key}=[book,flying carpet]"])
+        message = str(error.value)
+        assert f"{key}: unknown categories ['flying carpet']" in message
+        assert f"has {len(available)}: {', '.join(available)}" in message
+
+
+def test_all_train_categories_are_every_file_but_the_test_categories():
+    cfg = compose_config("train", ["data.train_categories=all", "stages.classifier=checkpoints/classifier_all.pt"])
+    test = set(cfg.data.test_categories)
+    assert list(cfg.data.train_categories) == [name for name in available_categories(None) if name not in test]
+    with pytest.raises(ConfigError, match=r"lacks the data.train_categories \['cat'\]"):
+        compose_config("train", ["data.train_categories=[book,cat]", "stages.classifier=null"])
+
+
+@pytest.fixture(scope="module")
+def shipped_all():
+    if not SHIPPED_ALL.is_file():
+        pytest.skip(f"no shipped all-category classifier at {SHIPPED_ALL}")
+    return SHIPPED_ALL
+
+
+@pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
+def test_all_category_classifier_beats_trivial_baselines_on_its_held_out_sketches(shipped_all):
+    known = load_classifier(shipped_all)[1]["categories"]
+    assert known == available_categories(None) and len(known) == 345
+    sliced = known[::35]  # 10 categories spread over the alphabet, ~40 held-out sketches each
+    figures = evaluate_checkpoint(shipped_all, categories=sliced)
+    assert set(figures["per_category"]) == set(sliced) and figures["test_sketches"] > 300
+    assert figures["chance"] == pytest.approx(1 / 345)
+    assert figures["accuracy"] > 0.4 > 3 * figures["majority_baseline"]  # over all 345 outputs
+    assert figures["top3_accuracy"] > figures["accuracy"] + 0.05
+    assert figures["mean_theta"] > 100 * figures["chance"]
+
+
+def test_all_category_checkpoint_is_small_and_records_how_it_was_made(shipped_all):
+    record = json.loads(shipped_all.with_suffix(".json").read_text())
+    assert "torchrl_sketch.train_classifier" in " ".join(record["command"]) and len(record["git"]["commit"]) == 40
+    assert record["config"]["classifier"]["categories"] == "all" and record["config"]["threads"] == 1
+    assert record["metrics"]["parameters"] == sum(p.numel() for p in load_classifier(shipped_all)[0].parameters())
+    assert len(record["metrics"]["test"]["most_confused"]) == 20
+    assert shipped_all.stat().st_size < 4 * 2**20
+
+
+def test_theta_needs_a_classifier_that_knows_the_train_categories(shipped_all):
+    check_classifier_knows(shipped_all, ["cat", "house", "tree"])
+    with pytest.raises(ValueError, match=r"does not know the train categories \['cat'\].*classifier_all.pt"):
+        check_classifier_knows(SHIPPED, ["book", "cat"])

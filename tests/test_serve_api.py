@@ -20,8 +20,9 @@ from hydra.errors import ConfigCompositionException
 
 from torchrl_sketch import canvas as cv
 from torchrl_sketch.config import ConfigError, compose_config
-from torchrl_sketch.data import PAPER_CATEGORIES, category_file, first_test_drawings, load_category, rasterize
-from torchrl_sketch.execute import commanded_canvas
+from torchrl_sketch.data import available_categories, category_file, load_category, rasterize, split_drawings
+from torchrl_sketch.execute import commanded_canvas, resolve_path
+from torchrl_sketch.models import load_classifier
 from torchrl_sketch.serve import create_app, serve_in_background
 
 torch.set_num_threads(1)
@@ -119,15 +120,29 @@ def test_any_coordinate_range_is_fitted_to_the_same_redraw(server, flower):
     assert answer["waypoints"] == original["waypoints"] and answer["similarity"] == original["similarity"]
 
 
+EVERYDAY = ("cat", "house", "tree", "car", "fish", "apple", "bicycle", "clock", "cup", "chair")
+
+
+@pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
+def test_info_lists_every_category_the_classifier_knows(server):
+    info = server.client.get("/api/info").json()
+    assert info["categories"] == available_categories(None) and len(info["categories"]) == 345
+    assert info["categories"] == server.app.state.sketcher.categories
+
+
 @pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
 def test_guesses_name_what_was_drawn(server):
-    named = 0
-    for category, drawing in zip(PAPER_CATEGORIES, first_test_drawings(None, PAPER_CATEGORIES, per_category=1)):
-        guesses = server.client.post("/api/classify", json=drawing_json(drawing)).json()["guesses"]
-        probabilities = [g["probability"] for g in guesses]
-        assert len(guesses) == 3 and probabilities == sorted(probabilities, reverse=True) and sum(probabilities) <= 1 + 1e-6
-        named += category in [g["category"] for g in guesses]
-    assert named >= 10, f"the true category was among the 3 guesses for only {named} of 13 test sketches"
+    """Held-out sketches (the classifier's test split) of ten everyday categories, three each."""
+    held_out = load_classifier(resolve_path(compose_config("serve").classifier.checkpoint))[1]["config"]["classifier"]["test_fraction"]
+    named, asked = 0, 0
+    for category in EVERYDAY:
+        for drawing in split_drawings(load_category(None, category), "test", held_out)[:3]:
+            guesses = server.client.post("/api/classify", json=drawing_json(drawing)).json()["guesses"]
+            probabilities = [g["probability"] for g in guesses]
+            assert len(guesses) == 3 and probabilities == sorted(probabilities, reverse=True) and sum(probabilities) <= 1 + 1e-6
+            named += category in [g["category"] for g in guesses]
+            asked += 1
+    assert named >= 0.7 * asked, f"the true category was among the 3 guesses for only {named} of {asked} test sketches"
 
 
 def test_concurrent_redraws_are_batched_and_each_gets_its_own_answer(server):

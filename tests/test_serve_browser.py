@@ -114,7 +114,8 @@ def test_a_person_draws_sees_guesses_redraws_and_watches_teo(server, browser, tm
 
     url, _ = server
     browser.get(url)
-    wait_until(lambda: "triangle" in browser.find_element(By.ID, "categories").text, 30, "/api/info on the page")
+    wait_until(lambda: browser.find_element(By.ID, "category-count").text == "345", 30, "/api/info on the page")
+    assert "It knows 345 categories" in browser.find_element(By.CSS_SELECTOR, "details.hint summary").text
     canvas = browser.find_element(By.ID, "draw")
 
     # Two sides of a triangle with the mouse (offsets from the canvas centre), the third with a finger.

@@ -107,6 +107,32 @@ def test_smoke_experiment_trains_checkpoints_and_evaluates(tmp_path):
 
 
 @pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
+def test_smoke_experiment_on_categories_beyond_the_paper_with_the_all_category_theta(tmp_path):
+    """Any Quick, Draw! categories train and evaluate with checkpoints/classifier_all.pt as Theta."""
+    process = run_train(tmp_path, "data.train_categories=[cat,house,tree]", "stages.classifier=checkpoints/classifier_all.pt",
+                        "eval.categories=[cat,house,apple]")
+    output, _ = process.communicate(timeout=600)
+    assert process.returncode == 0, output
+    assert load_checkpoint(tmp_path / "checkpoints" / "dqn_last.pt")["categories"] == ["cat", "house", "tree"]
+    metrics = json.loads((tmp_path / "eval" / "metrics.json").read_text())
+    assert metrics["classifier_categories"] == ["cat", "house", "apple"]  # Theta scores the unseen apple too
+    assert all(metrics["categories"][name]["theta_reward"] > 0.0 for name in ("cat", "house", "apple"))  # not NaN
+    with open(tmp_path / "eval" / "table3.csv") as f:
+        assert [(row["category"], row["split"]) for row in csv.DictReader(f)][:3] == [
+            ("cat", "train"), ("house", "train"), ("apple", "test")]
+    losses = (tmp_path / "logs" / "dqn" / "scalars" / "train" / "loss.csv").read_text().split()
+    assert len(losses) == 256 // 32
+
+
+@pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
+def test_a_theta_that_lacks_a_train_category_fails_before_pre_training(tmp_path):
+    process = run_train(tmp_path, "data.train_categories=[cat,house]")  # stages.classifier: the paper's 13
+    output, _ = process.communicate(timeout=120)
+    assert process.returncode != 0 and "does not know the train categories ['cat', 'house']" in output
+    assert not (tmp_path / "checkpoints" / "pretrain.pt").exists()
+
+
+@pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
 def test_killed_run_resumes_from_its_last_checkpoint_with_the_same_step_count(tmp_path):
     overrides = ("dqn.max_total_strokes=2048", "dqn.checkpoint_interval=8", "stages.evaluate=false")
     process = run_train(tmp_path, *overrides, start_new_session=True)

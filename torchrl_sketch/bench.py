@@ -1,4 +1,4 @@
-"""Benchmarks that print figures: ``python -m torchrl_sketch.bench {env,learner,ik,robot,serve} [--json FILE]``.
+"""Benchmarks that print figures: ``python -m torchrl_sketch.bench {env,learner,ik,robot,serve,classifier} [--json FILE]``.
 
 Each benchmark lives in ``torchrl_sketch/benchmarks/<name>.py`` and exposes ``run(args) -> dict``;
 this entry point prints its figures and, with ``--json``, writes them to a file.
@@ -10,7 +10,7 @@ import argparse
 import importlib
 import json
 
-BENCHMARKS = ("env", "learner", "ik", "robot", "serve")
+BENCHMARKS = ("env", "learner", "ik", "robot", "serve", "classifier")
 
 
 def main(argv: list[str] | None = None) -> dict:

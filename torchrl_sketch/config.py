@@ -515,12 +515,13 @@ def category_errors(cfg: DictConfig) -> list[str]:
     """
     if OmegaConf.select(cfg, "data") is None:
         return []
-    from torchrl_sketch.data.root import available_categories
+    from torchrl_sketch.data.root import available_categories, resolve_root
 
     try:
-        available = available_categories(cfg.data.root)
+        root = resolve_root(cfg.data.root)
     except FileNotFoundError:
         return []
+    available = available_categories(root)
     errors = []
     train = OmegaConf.select(cfg, "data.train_categories")
     if train == "all":
@@ -528,6 +529,19 @@ def category_errors(cfg: DictConfig) -> list[str]:
         cfg.data.train_categories = [name for name in available if name not in held_out]
     elif not OmegaConf.is_list(train):
         errors.append(f"data.train_categories={train!r}: expected a list of category names or 'all'")
+    train_names = OmegaConf.select(cfg, "data.train_categories")
+    spec = OmegaConf.select(cfg, "classifier.categories")
+    if OmegaConf.select(cfg, "stages") is not None and cfg.stages.classifier is None and OmegaConf.is_list(train_names):
+        from torchrl_sketch.data.splits import PAPER_CATEGORIES
+
+        trained = PAPER_CATEGORIES if spec == "paper" else list(spec) if OmegaConf.is_list(spec) else available
+        missing = [name for name in train_names if name not in trained]
+        if missing:
+            errors.append(
+                f"stages.classifier=null trains Theta on classifier.categories={spec!r}, which lacks the "
+                f"data.train_categories {missing}: expected classifier.categories=all (or a list holding them), "
+                "or stages.classifier=checkpoints/classifier_all.pt"
+            )
     known = set(available)
     for key in CATEGORY_KEYS:
         names = OmegaConf.select(cfg, key)
@@ -536,7 +550,7 @@ def category_errors(cfg: DictConfig) -> list[str]:
         unknown = [name for name in names if name not in known]
         if unknown:
             errors.append(
-                f"{key}: unknown categories {unknown}; the data root {cfg.data.root or 'default'} has "
+                f"{key}: unknown categories {unknown}; the data root {root} has "
                 f"{len(available)}: {', '.join(available)}"
             )
     return errors

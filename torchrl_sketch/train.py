@@ -36,13 +36,17 @@ def resolve_checkpoint(value) -> Path | None:
 @hydra.main(config_path="../conf", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> Path | None:
     from torchrl_sketch.evaluation import evaluate_agent, write_learning_curve
+    from torchrl_sketch.models.classifier import check_classifier_knows
     from torchrl_sketch.training.classifier import run_classifier_training
     from torchrl_sketch.training.dqn import run_dqn
     from torchrl_sketch.training.pretrain import run_pretraining
 
     run_dir = start_run(cfg, HydraConfig.get().runtime.output_dir)
+    classifier = resolve_checkpoint(cfg.stages.classifier)
+    if classifier is not None and cfg.stages.dqn:  # before pre-training, not after it
+        check_classifier_knows(classifier, cfg.data.train_categories)
 
-    classifier = resolve_checkpoint(cfg.stages.classifier) or run_classifier_training(cfg, run_dir)
+    classifier = classifier or run_classifier_training(cfg, run_dir)
     pretrained = resolve_checkpoint(cfg.stages.pretrain) or run_pretraining(cfg, run_dir)
     agent = run_dqn(cfg, run_dir, pretrained, classifier) if cfg.stages.dqn else pretrained
     print(f"agent checkpoint: {agent}")

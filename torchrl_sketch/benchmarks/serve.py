@@ -1,12 +1,18 @@
-"""Redraw latency of the browser app: ``python -m torchrl_sketch.bench serve [--json FILE]``.
+"""Latency of the browser app: ``python -m torchrl_sketch.bench serve [--endpoints redraw classify] [--json FILE]``.
 
 Starts the real server (``python -m torchrl_sketch.serve``, its own process, a free loopback port),
-then times ``POST /api/redraw`` on real Quick, Draw! test sketches from another process: one request
-at a time, then ``--clients`` requests at once, ``--rounds`` times. Latency is from sending the
-request to the last byte of the answer. Each ``--variants`` entry (space-separated overrides of
-``conf/serve.yaml``) repeats the concurrent rounds on a server started with it, so that its effect is a
-ratio measured on the same machine in the same run: by default one drawing per episode
-(``batching.max_batch=1``, what batching gains) and the Q-network in bfloat16 (``bf16=true``).
+then times requests on real Quick, Draw! test sketches from another process. Latency is from sending
+the request to the last byte of the answer.
+
+``redraw``: ``POST /api/redraw`` one request at a time, then ``--clients`` requests at once,
+``--rounds`` times. Each ``--variants`` entry (space-separated overrides of ``conf/serve.yaml``)
+repeats the concurrent rounds on a server started with it, so that its effect is a ratio measured on
+the same machine in the same run: by default one drawing per episode (``batching.max_batch=1``, what
+batching gains) and the Q-network in bfloat16 (``bf16=true``).
+
+``classify``: ``POST /api/classify``, the page's live guesses, from each of ``--classify-clients``
+(default 1 and 16) clients that send ``--classify-requests`` requests each, one after another, all
+clients at the same time (a page asks again as soon as its last guess came back).
 """
 
 from __future__ import annotations
@@ -37,6 +43,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--variants", nargs="*", default=["batching.max_batch=1", "bf16=true"],
                    help="server variants for the concurrent rounds, each a space-separated list of overrides")
     p.add_argument("--overrides", nargs="*", default=[], help="overrides of conf/serve.yaml for every server")
+    p.add_argument("--endpoints", nargs="+", choices=("redraw", "classify"), default=["redraw", "classify"],
+                   help="which requests to time")
+    p.add_argument("--classify-clients", type=int, nargs="+", default=[1, 16],
+                   help="numbers of clients asking for guesses at the same time")
+    p.add_argument("--classify-requests", type=int, default=20, help="classify requests per client")
     return p
 
 
@@ -81,9 +92,9 @@ def _bodies(count: int) -> list[bytes]:
     return [json.dumps({"drawing": [[s[:, 0].tolist(), s[:, 1].tolist()] for s in d.strokes]}).encode() for d in drawings]
 
 
-async def _timed(client: httpx.AsyncClient, body: bytes) -> float:
+async def _timed(client: httpx.AsyncClient, body: bytes, endpoint: str = "redraw") -> float:
     start = time.perf_counter()
-    response = await client.post("/api/redraw", content=body, headers={"Content-Type": "application/json"})
+    response = await client.post(f"/api/{endpoint}", content=body, headers={"Content-Type": "application/json"})
     response.raise_for_status()
     response.json()
     return time.perf_counter() - start
@@ -108,6 +119,18 @@ async def _sequential(url: str, bodies: list[bytes]) -> list[float]:
         return [await _timed(client, body) for body in bodies]
 
 
+async def _classify_clients(url: str, bodies: list[bytes], clients: int, per_client: int) -> tuple[list[float], list[float]]:
+    """``clients`` closed-loop clients, each with its own connection, ``per_client`` guesses each."""
+    async def one_client(offset: int) -> list[float]:
+        async with httpx.AsyncClient(base_url=url, timeout=60) as client:
+            await _timed(client, bodies[offset % len(bodies)], "classify")  # connection set-up
+            return [await _timed(client, bodies[(offset + k) % len(bodies)], "classify") for k in range(per_client)]
+
+    start = time.perf_counter()
+    per_client_latencies = await asyncio.gather(*(one_client(index * per_client) for index in range(clients)))
+    return [latency for latencies in per_client_latencies for latency in latencies], [time.perf_counter() - start]
+
+
 def _summary(latencies: list[float], walls: list[float] | None = None) -> dict:
     values = np.asarray(latencies)
     figures = {"requests": len(values), "p50_s": float(np.percentile(values, 50)), "p95_s": float(np.percentile(values, 95)),
@@ -118,6 +141,34 @@ def _summary(latencies: list[float], walls: list[float] | None = None) -> dict:
 
 
 def run(args) -> dict:
+    figures: dict = {}
+    if "redraw" in args.endpoints:
+        figures.update(run_redraw(args))
+    if "classify" in args.endpoints:
+        figures["classify"] = run_classify(args)
+    return {"serve": figures}
+
+
+def run_classify(args) -> dict:
+    """p50 / p95 of ``POST /api/classify`` for each number of simultaneous clients."""
+    bodies = _bodies(64)  # cycled: what is timed is the request, not which sketch
+    figures: dict = {"requests_per_client": args.classify_requests, "clients": {}}
+    with running_server(args.overrides) as (url, startup_s):
+        info = httpx.get(f"{url}/api/info").json()
+        figures["categories"] = len(info["categories"])
+        for clients in args.classify_clients:
+            timed = _summary(*asyncio.run(_classify_clients(url, bodies, clients, args.classify_requests)))
+            figures["clients"][str(clients)] = {**timed, "guesses_per_s": timed.pop("redraws_per_s")}
+    print(f"POST /api/classify, {figures['categories']} categories, {args.classify_requests} requests per client")
+    print(f"{'clients':>8} {'requests':>8} {'p50':>8} {'p95':>8} {'max':>8} {'guesses/s':>10}")
+    for clients, f in figures["clients"].items():
+        print(f"{clients:>8} {f['requests']:>8} {1e3 * f['p50_s']:>6.1f}ms {1e3 * f['p95_s']:>6.1f}ms "
+              f"{1e3 * f['max_s']:>6.1f}ms {f['guesses_per_s']:>10.1f}")
+    return figures
+
+
+def run_redraw(args) -> dict:
+    """p50 / p95 of ``POST /api/redraw``, one at a time and ``--clients`` at once, per server variant."""
     bodies = _bodies(max(args.clients, args.sequential))
     figures: dict = {"clients": args.clients, "rounds": args.rounds, "variants": {}}
     with running_server(args.overrides) as (url, startup_s):
@@ -138,4 +189,4 @@ def run(args) -> dict:
         rate = f"{f['redraws_per_s']:10.2f}" if "redraws_per_s" in f else f"{'':>10}"
         ratio = f"   p50 x{f['p50_vs_default']:.2f} of the default" if "p50_vs_default" in f else ""
         print(f"{label:<44} {f['requests']:>8} {f['p50_s']:>7.3f}s {f['p95_s']:>7.3f}s {f['max_s']:>7.3f}s {rate}{ratio}")
-    return {"serve": figures}
+    return figures

@@ -228,6 +228,21 @@ def load_classifier(
     return model.to(map_location).eval(), checkpoint
 
 
+def check_classifier_knows(path: str | os.PathLike, categories: Sequence[str]) -> None:
+    """Raise a ValueError naming the categories the classifier at ``path`` has no output for.
+
+    Theta needs the true category's probability, so every category an agent trains on must be one
+    of the classifier's: ``checkpoints/classifier_all.pt`` knows all 345.
+    """
+    known = load_classifier(path)[1]["categories"]
+    missing = [name for name in categories if name not in known]
+    if missing:
+        raise ValueError(
+            f"the classifier {path} (stages.classifier) does not know the train categories {missing}; it knows "
+            f"{len(known)}: {', '.join(known)}. checkpoints/classifier_all.pt knows every Quick, Draw! category"
+        )
+
+
 def load_classifier_reward(
     path: str | os.PathLike,
     env_categories: Sequence[str] | None = None,

@@ -43,7 +43,7 @@ from torchrl_sketch.data import (
     resolve_root,
     split_drawings,
 )
-from torchrl_sketch.models.classifier import SketchClassifier, save_classifier
+from torchrl_sketch.models.classifier import SketchClassifier, load_classifier, save_classifier
 from torchrl_sketch.runs import REPO_ROOT, git_commit
 
 
@@ -142,6 +142,8 @@ class PrefixCanvases:
         the first pen moves), strokes left out (``stroke_dropout``, never all), each stroke moved
         by a few pixels (``stroke_jitter``), a random scale per axis and rotation about the canvas
         centre (``max_scale``, ``max_rotation_deg``), and a shift of the whole canvas (``max_shift``).
+        A pixel belongs to the stroke that inks it first, so a kept stroke loses the few pixels
+        where it crosses a left-out earlier one.
         """
         size = self.canvas_size
         canvases = np.zeros((len(indices), size, size), np.uint8)
@@ -201,7 +203,11 @@ def resolve_categories(spec: str | Sequence[str], root: Path) -> list[str]:
 def load_splits(
     root: Path, categories: Sequence[str], test_fraction: float, limit: int | None, canvas_size: int, margin: int
 ) -> dict[str, tuple[list[list[np.ndarray]], np.ndarray]]:
-    """Canvas strokes and category labels of the train and test splits of every category."""
+    """Canvas strokes and category labels of the train and test splits of every category.
+
+    The test split is the held-out set every reported figure comes from. A validation split for
+    choosing settings would be carved out of ``"train"`` here, by the same key_id hash.
+    """
     splits: dict[str, tuple[list, list]] = {"train": ([], []), "test": ([], [])}
     for label, category in enumerate(categories):
         drawings = load_category(root, category, limit=limit)
@@ -314,6 +320,41 @@ def most_confused(
             "rate": float(counts[true, predicted] / totals[true]),
         })
     return pairs
+
+
+def evaluate_checkpoint(
+    path: str | Path,
+    root: str | Path | None = None,
+    categories: Sequence[str] | None = None,
+    limit_per_category: int | None = None,
+    batch_size: int = 512,
+    device: torch.device | str = "cpu",
+) -> dict[str, Any]:
+    """:func:`evaluate` of a saved classifier on its own held-out split, over all its outputs.
+
+    The test split is the one it was trained without (``classifier.test_fraction`` and the canvas
+    fitting of its stored config). ``categories`` (default: all it knows) and ``limit_per_category``
+    (drawings read per file before the split) pick a slice of the test sketches; each is still
+    scored against every category the classifier knows.
+    """
+    model, checkpoint = load_classifier(repo_path(path), map_location=device)
+    known, config = list(checkpoint["categories"]), checkpoint["config"]
+    chosen = known if categories is None else list(categories)
+    unknown = [name for name in chosen if name not in known]
+    if unknown:
+        raise ValueError(f"the classifier {path} does not know {unknown}; it knows {len(known)}: {', '.join(known)}")
+    test_fraction, margin = float(config["classifier"]["test_fraction"]), int(config["data"]["margin"])
+    strokes, labels = [], []
+    for category in chosen:
+        drawings = split_drawings(load_category(root, category, limit=limit_per_category), "test", test_fraction)
+        strokes += [drawing_to_canvas(drawing, model.canvas_size, margin) for drawing in drawings]
+        labels += [known.index(category)] * len(drawings)
+    if not strokes:
+        raise ValueError(f"no test-split drawings of {chosen} (limit_per_category={limit_per_category})")
+    return evaluate(
+        model, PrefixCanvases(strokes, model.canvas_size), np.asarray(labels, np.int64), known, batch_size,
+        float(config["classifier"]["eval"]["prefix_fraction"]), device,
+    )
 
 
 def plot_confusion_matrix(confusion: Sequence[Sequence[int]], categories: Sequence[str], path: Path) -> None:

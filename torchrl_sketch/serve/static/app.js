@@ -331,6 +331,7 @@ async function start() {
   agent.fillRect(0, 0, agentCanvas.width, agentCanvas.height);
   try {
     const info = await api("/api/info");
+    $("category-count").textContent = `${info.categories.length}`;
     $("categories").textContent = info.categories.join(", ");
     $("robot-mode").textContent = info.robot === "sapien" ? "simulated in SAPIEN" : `robot=${info.robot}`;
   } catch (error) {
