@@ -300,7 +300,8 @@ def test_all_category_classifier_beats_trivial_baselines_on_its_held_out_sketche
 
 def test_all_category_checkpoint_is_small_and_records_how_it_was_made(shipped_all):
     record = json.loads(shipped_all.with_suffix(".json").read_text())
-    assert "torchrl_sketch.train_classifier" in " ".join(record["command"]) and len(record["git"]["commit"]) == 40
+    assert record["command"][0].endswith("train_classifier.py") and "classifier=all" in record["command"]
+    assert len(record["git"]["commit"]) == 40
     assert record["config"]["classifier"]["categories"] == "all" and record["config"]["threads"] == 1
     assert record["metrics"]["parameters"] == sum(p.numel() for p in load_classifier(shipped_all)[0].parameters())
     assert len(record["metrics"]["test"]["most_confused"]) == 20
