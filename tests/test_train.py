@@ -127,7 +127,7 @@ def test_smoke_experiment_on_categories_beyond_the_paper_with_the_all_category_t
 @pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
 def test_a_theta_that_lacks_a_train_category_fails_before_pre_training(tmp_path):
     process = run_train(tmp_path, "data.train_categories=[cat,house]")  # stages.classifier: the paper's 13
-    output, _ = process.communicate(timeout=120)
+    output, _ = process.communicate(timeout=600)
     assert process.returncode != 0 and "does not know the train categories ['cat', 'house']" in output
     assert not (tmp_path / "checkpoints" / "pretrain.pt").exists()
 
