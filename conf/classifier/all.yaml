@@ -18,7 +18,7 @@ model:
   first_kernel: 3
   first_stride: 1
 train:
-  steps: 8000              # ~9 passes over the ~124K train sketches
+  steps: 8000              # ~8 passes over the ~124K train sketches
   batch_size: 128
   lr: 3.0e-3
   weight_decay: 5.0e-4

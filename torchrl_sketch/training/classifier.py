@@ -415,6 +415,7 @@ def run_classifier_training(cfg: DictConfig, run_dir: str | Path) -> Path:
     """
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
+    provenance = {"command": sys.argv, "git": git_commit()}  # the code as it was when training started
     settings = cfg.classifier
     torch.set_num_threads(int(cfg.get("threads", 2)))
     torch.manual_seed(int(cfg.seed))
@@ -511,7 +512,6 @@ def run_classifier_training(cfg: DictConfig, run_dir: str | Path) -> Path:
     checkpoint = repo_path(settings.checkpoint) if settings.checkpoint else run_dir / "classifier.pt"
     record = record_metrics(metrics)
     save_classifier(checkpoint, model.cpu(), categories, config=config, metrics=record)
-    provenance = {"command": sys.argv, "git": git_commit()}
     checkpoint.with_suffix(".json").write_text(json.dumps({**provenance, "config": config, "metrics": record}, indent=2))
     print(
         f"classifier: {len(categories)} categories, test top-1 {test['accuracy']:.3f} top-3 {test['top3_accuracy']:.3f} "
