@@ -350,6 +350,7 @@ async function start() {
   agent.fillRect(0, 0, agentCanvas.width, agentCanvas.height);
   try {
     const info = await api("/api/info");
+    $("category-count").textContent = `${info.categories.length}`;
     $("categories").textContent = info.categories.join(", ");
     $("robot-mode").textContent = info.robot === "sapien" ? "simulated in SAPIEN"
       : info.robot === "plotter" ? "pen plotter: SVG, HPGL, G-code" : `robot=${info.robot}`;
