@@ -81,7 +81,7 @@ nav:
   # >>> Pages still to come go here, each uncommented when its file exists in docs/:
   # - Other arms: arms.md
   - Pen plotters: plotter.md
-  # - Classifier: classifier.md
+  - The 345-category classifier: classifier.md
   # <<<
   - Data: data.md
   - Gymnasium: gymnasium.md
