@@ -1,5 +1,6 @@
-# TEO draws a sketch (Section 4.3 and 5 of the paper):
+# A robot arm draws a sketch (Section 4.3 and 5 of the paper: TEO, the default arm):
 #   python -m torchrl_sketch.execute [robot=sapien|kinematic] [sketch.category="wine bottle"] [sketch.index=0]
+#   python -m torchrl_sketch.execute arm=panda [board=auto]   # any arm of conf/arm/ (teo, panda, xarm_lite6)
 #   python -m torchrl_sketch.execute sketch.file=my_drawing.svg    # or .png / .jpg line drawing, or .ndjson (entry sketch.index)
 #   python -m torchrl_sketch.execute waypoints=path/to/waypoints.json   # {"canvas_size": 84, "waypoints": [[x, y, pen_down], ...]}
 # Types and ranges: torchrl_sketch/config.py (ExecuteRoot). Outputs go to the Hydra run directory
@@ -8,7 +9,9 @@ defaults:
   - execute_schema
   - data: quickdraw
   - expert: default
-  - robot: sapien
+  - robot: sapien     # execution backend: sapien (simulated) | kinematic (IK only)
+  - arm: teo          # conf/arm/<arm>.yaml: URDF, marker mount, limits, collision links, board, camera views
+  - board: arm        # arm: the board pose of the arm's config | auto: searched (board.json records it)
   - _self_
 
 sketch:

@@ -339,6 +339,7 @@ class ServeBatchingConfig:
 @dataclass
 class ServeJobsConfig:
     robot: str = MISSING  # a conf/robot/<name>.yaml (checked in validate)
+    arm: str = MISSING    # a conf/arm/<name>.yaml (checked in validate)
     overrides: list[str] = MISSING
     max_jobs: int = MISSING
     timeout_s: float = MISSING
@@ -483,13 +484,19 @@ def validate(cfg: DictConfig) -> DictConfig:
         errors.append(f"classifier.categories={categories!r}: expected 'paper', 'all' or a list of category names")
     errors.extend(robot_errors(cfg))
     _check(errors, cfg, "port", lambda port: 0 <= port <= 65535, "a TCP port in [0, 65535] (0: any free port)")
-    robot = OmegaConf.select(cfg, "jobs.robot")
-    if robot is not None and not (CONF_DIR / "robot" / f"{robot}.yaml").is_file():
-        available = ", ".join(sorted(path.stem for path in (CONF_DIR / "robot").glob("*.yaml")))
-        errors.append(f"jobs.robot={robot!r}: expected one of the robot configs in conf/robot: {available}")
+    for group in ("robot", "arm"):
+        choice = OmegaConf.select(cfg, f"jobs.{group}")
+        if choice is not None and choice not in group_options(group):
+            errors.append(f"jobs.{group}={choice!r}: expected one of the {group} configs in conf/{group}: "
+                          f"{', '.join(group_options(group))}")
     if errors:
         raise ConfigError("invalid config:\n  " + "\n  ".join(errors))
     return cfg
+
+
+def group_options(group: str) -> list[str]:
+    """The options of a config group: the YAML files in ``conf/<group>/``."""
+    return sorted(path.stem for path in (CONF_DIR / group).glob("*.yaml"))
 
 
 def _is_device(value) -> bool:
@@ -524,13 +531,104 @@ OnUnreachable = Enum("OnUnreachable", {"raise": "raise", "warn": "warn"}, type=s
 OnUnreachable.__doc__ = "What IK does with a target it cannot reach: raise an error naming it, or warn."
 
 
+class BoardOrientation(str, Enum):
+    """How ``board=auto`` may place the whiteboard: upright facing the arm, or flat like a table."""
+
+    vertical = "vertical"
+    horizontal = "horizontal"
+
+
+class BoardPlacement(str, Enum):
+    """Where the board pose comes from: the arm's config (``board=arm``) or a search (``board=auto``)."""
+
+    arm = "arm"
+    auto = "auto"
+
+
 @dataclass
-class BoardConfig:
+class BoardSearchRegionSchema:
+    min: list[float] = MISSING
+    max: list[float] = MISSING
+
+
+@dataclass
+class ArmBoardSchema:
     centre: list[float] = MISSING
     normal: list[float] = MISSING
     up: list[float] = MISSING
     size: list[float] = MISSING
     thickness: float = MISSING
+    orientations: list[BoardOrientation] = MISSING
+    search_region: BoardSearchRegionSchema = MISSING
+    base_clearance: float = MISSING
+
+
+@dataclass
+class MarkerSchema:
+    xyz: list[float] = MISSING
+    rpy_deg: list[float] = MISSING
+    length: float = MISSING
+    back: float = MISSING
+    radius: float = MISSING
+    felt_length: float = MISSING
+    mass: float = MISSING
+
+
+@dataclass
+class JointLimitsSchema:
+    lower_deg: list[float] = MISSING
+    upper_deg: list[float] = MISSING
+    max_speed_deg_s: list[float] = MISSING
+    max_acceleration_deg_s2: list[float] = MISSING
+
+
+@dataclass
+class CollisionSchema:
+    fixed_links: list[str] = MISSING
+
+
+@dataclass
+class CameraViewSchema:
+    name: str = MISSING
+    eye: list[float] = MISSING
+    target: list[float] = MISSING
+    fov_deg: float = MISSING
+
+
+@dataclass
+class ArmConfig:
+    name: str = MISSING
+    description: str = MISSING
+    urdf: str = MISSING
+    base_link: str = MISSING
+    flange_link: str = MISSING
+    marker: MarkerSchema = MISSING
+    joints: JointLimitsSchema = MISSING
+    home_deg: list[float] = MISSING
+    collision: CollisionSchema = MISSING
+    floor_z: float = MISSING
+    board: ArmBoardSchema = MISSING
+    views: list[CameraViewSchema] = MISSING
+
+
+@dataclass
+class BoardSearchSchema:
+    step: float = MISSING
+    margin: float = MISSING
+    tilt_margin_deg: float = MISSING
+    restarts: int = MISSING
+    iterations: int = MISSING
+
+
+@dataclass
+class BoardConfig:
+    placement: BoardPlacement = MISSING
+    centre: Optional[list[float]] = MISSING
+    normal: Optional[list[float]] = MISSING
+    up: Optional[list[float]] = MISSING
+    size: list[float] = MISSING
+    thickness: float = MISSING
+    search: Optional[BoardSearchSchema] = MISSING
 
 
 @dataclass
@@ -558,11 +656,9 @@ class IKSchema:
 
 
 @dataclass
-class CameraViewSchema:
-    name: str = MISSING
-    eye: list[float] = MISSING
-    target: list[float] = MISSING
-    fov_deg: float = MISSING
+class TrajectorySchema:
+    draw_speed: float = MISSING
+    travel_speed: float = MISSING
 
 
 @dataclass
@@ -571,9 +667,6 @@ class SimSchema:
     stiffness: float = MISSING
     damping: float = MISSING
     force_limit: float = MISSING
-    joint_speed_limit_deg: float = MISSING
-    draw_speed: float = MISSING
-    travel_speed: float = MISSING
     settle_time: float = MISSING
     ink_threshold: float = MISSING
     image_size: int = MISSING
@@ -581,7 +674,6 @@ class SimSchema:
     camera_width: int = MISSING
     camera_height: int = MISSING
     camera_fps: float = MISSING
-    views: list[CameraViewSchema] = MISSING
     ink_texture_size: int = MISSING
 
 
@@ -589,10 +681,9 @@ class SimSchema:
 class RobotConfig:
     name: str = MISSING
     simulate: bool = MISSING
-    urdf: str = MISSING
-    board: BoardConfig = MISSING
     gridmap: GridmapConfig = MISSING
     ik: IKSchema = MISSING
+    trajectory: TrajectorySchema = MISSING
     sim: Optional[SimSchema] = MISSING  # null for robot=kinematic (no simulation)
     ink_threshold: float = MISSING
     image_size: int = MISSING
@@ -610,6 +701,8 @@ class ExecuteRoot(RunConfig):
     data: DataConfig = MISSING
     expert: ExpertConfig = MISSING
     robot: RobotConfig = MISSING
+    arm: ArmConfig = MISSING
+    board: BoardConfig = MISSING
     sketch: SketchConfig = MISSING
     policy: Policy = MISSING
     checkpoint: Optional[str] = MISSING
@@ -618,20 +711,24 @@ class ExecuteRoot(RunConfig):
 
 
 ConfigStore.instance().store(group="robot", name="schema", node=RobotConfig)
+ConfigStore.instance().store(group="arm", name="schema", node=ArmConfig)
+ConfigStore.instance().store(group="board", name="schema", node=BoardConfig)
 ConfigStore.instance().store(name="execute_schema", node=ExecuteRoot)
 
 ROBOT_POSITIVE = (
-    "max_moves", "robot.board.thickness", "robot.gridmap.cell_size", "robot.gridmap.pen_lift",
+    "max_moves", "board.thickness", "robot.gridmap.cell_size", "robot.gridmap.pen_lift",
     "robot.ik.max_tilt_deg", "robot.ik.position_tolerance", "robot.ik.iterations",
     "robot.ik.damping", "robot.ik.max_step_rad", "robot.ik.tilt_weight", "robot.ik.seed_restarts",
     "robot.ink_threshold", "robot.image_size", "robot.sim.timestep", "robot.sim.stiffness", "robot.sim.force_limit",
-    "robot.sim.joint_speed_limit_deg", "robot.sim.draw_speed", "robot.sim.travel_speed", "robot.sim.ink_threshold",
+    "robot.trajectory.draw_speed", "robot.trajectory.travel_speed", "robot.sim.ink_threshold",
     "robot.sim.image_size", "robot.sim.camera_width", "robot.sim.camera_height", "robot.sim.camera_fps",
-    "robot.sim.ink_texture_size",
+    "robot.sim.ink_texture_size", "arm.marker.length", "arm.marker.radius", "arm.marker.mass", "arm.board.thickness",
+    "board.search.step", "board.search.restarts", "board.search.iterations",
 )
 ROBOT_NON_NEGATIVE = (
     "sketch.index", "robot.gridmap.retreat", "robot.ik.tilt_tolerance_deg", "robot.ik.sweeps", "robot.ik.posture_gain",
-    "robot.ik.smoothing_iterations", "robot.sim.damping", "robot.sim.settle_time",
+    "robot.ik.smoothing_iterations", "robot.sim.damping", "robot.sim.settle_time", "arm.marker.back",
+    "arm.marker.felt_length", "arm.board.base_clearance", "board.search.margin", "board.search.tilt_margin_deg",
 )
 
 
@@ -646,33 +743,114 @@ def _vector(length: int, nonzero: bool = False, positive: bool = False):
     return ok
 
 
-def robot_errors(cfg: DictConfig) -> list[str]:
-    """Range checks of the robot group and the execute entry point (see :func:`validate`)."""
+def _board_pose_errors(cfg: DictConfig, prefix: str) -> list[str]:
+    """``<prefix>.centre/normal/up/size``: shapes, and canvas up not along the normal."""
     errors: list[str] = []
-    for key in ROBOT_POSITIVE:
-        _check(errors, cfg, key, _positive, "a number > 0")
-    for key in ROBOT_NON_NEGATIVE:
-        _check(errors, cfg, key, _non_negative, "a number >= 0")
-    _check(errors, cfg, "robot.board.centre", _vector(3), "3 numbers (x, y, z) in metres")
-    _check(errors, cfg, "robot.board.normal", _vector(3, nonzero=True), "a non-zero 3-vector")
-    _check(errors, cfg, "robot.board.up", _vector(3, nonzero=True), "a non-zero 3-vector")
-    _check(errors, cfg, "robot.board.size", _vector(2, positive=True), "2 numbers (width, height) > 0 in metres")
-    normal, up = OmegaConf.select(cfg, "robot.board.normal"), OmegaConf.select(cfg, "robot.board.up")
+    _check(errors, cfg, f"{prefix}.centre", _vector(3), "3 numbers (x, y, z) in metres")
+    _check(errors, cfg, f"{prefix}.normal", _vector(3, nonzero=True), "a non-zero 3-vector")
+    _check(errors, cfg, f"{prefix}.up", _vector(3, nonzero=True), "a non-zero 3-vector")
+    _check(errors, cfg, f"{prefix}.size", _vector(2, positive=True), "2 numbers (width, height) > 0 in metres")
+    normal, up = OmegaConf.select(cfg, f"{prefix}.normal"), OmegaConf.select(cfg, f"{prefix}.up")
     if normal is not None and up is not None and _vector(3, nonzero=True)(normal) and _vector(3, nonzero=True)(up):
         import numpy as np
 
         n, u = np.asarray(list(normal), float), np.asarray(list(up), float)
         if np.linalg.norm(np.cross(n, u)) < 1e-6 * np.linalg.norm(n) * np.linalg.norm(u):
-            errors.append(f"robot.board.up={list(up)} is parallel to robot.board.normal={list(normal)}: "
+            errors.append(f"{prefix}.up={list(up)} is parallel to {prefix}.normal={list(normal)}: "
                           "expected a direction in the board's plane (canvas up)")
+    return errors
+
+
+def robot_errors(cfg: DictConfig) -> list[str]:
+    """Range checks of the robot, arm and board groups and the execute entry point (see :func:`validate`)."""
+    errors: list[str] = []
+    for key in ROBOT_POSITIVE:
+        _check(errors, cfg, key, _positive, "a number > 0")
+    for key in ROBOT_NON_NEGATIVE:
+        _check(errors, cfg, key, _non_negative, "a number >= 0")
+    errors += _board_pose_errors(cfg, "arm.board")
+    errors += _board_pose_errors(cfg, "board")
+    pose = [OmegaConf.select(cfg, f"board.{key}") for key in ("centre", "normal", "up")]
+    if OmegaConf.select(cfg, "board") is not None and any(v is None for v in pose) and not all(v is None for v in pose):
+        errors.append("board.centre, board.normal and board.up: expected all three (an explicit pose) or none "
+                      "(board=auto searches for one)")
+    if OmegaConf.select(cfg, "board") is not None and all(v is None for v in pose) and OmegaConf.select(cfg, "board.search") is None:
+        errors.append("board: no pose (centre/normal/up are null) and no search settings: use board=arm or board=auto")
     max_tilt = OmegaConf.select(cfg, "robot.ik.max_tilt_deg")
     if max_tilt is not None and max_tilt >= 90:
         errors.append(f"robot.ik.max_tilt_deg={max_tilt}: expected less than 90 degrees off the board normal")
-    for index, view in enumerate(OmegaConf.select(cfg, "robot.sim.views") or []):
-        where = f"robot.sim.views[{index}]"
+    for index, view in enumerate(OmegaConf.select(cfg, "arm.views") or []):
+        where = f"arm.views[{index}]"
         for key, check, expected in (("eye", _vector(3), "3 numbers"), ("target", _vector(3), "3 numbers")):
             if not check(view[key]):
-                errors.append(f"{where}.{key}={view[key]!r}: expected {expected} (root frame, metres)")
+                errors.append(f"{where}.{key}={view[key]!r}: expected {expected} (board frame: right, down, out of the face; metres)")
         if not 0 < view.fov_deg < 180:
             errors.append(f"{where}.fov_deg={view.fov_deg}: expected a vertical field of view in (0, 180) degrees")
+    if OmegaConf.select(cfg, "arm") is not None:
+        errors += arm_errors(cfg.arm)
+    return errors
+
+
+def arm_errors(arm: DictConfig) -> list[str]:
+    """An arm config against its URDF: links that exist, one limit per joint between base and flange, sane limits."""
+    import math
+    import xml.etree.ElementTree as ET
+
+    where = f"arm={arm.name}"
+    urdf = Path(arm.urdf) if Path(arm.urdf).is_absolute() else CONF_DIR.parent / arm.urdf
+    if not urdf.is_file():
+        return [f"{where}: arm.urdf={arm.urdf!r}: no such file (relative paths are relative to the repository root)"]
+    try:
+        root = ET.parse(urdf).getroot()
+    except ET.ParseError as error:
+        return [f"{where}: arm.urdf={arm.urdf!r} is not valid XML ({error})"]
+    links = {link.get("name") for link in root.iter("link")}
+    errors = [f"{where}: arm.{key}={arm_value!r} is not a link of {arm.urdf} (links: {', '.join(sorted(links))})"
+              for key, arm_value in (("base_link", arm.base_link), ("flange_link", arm.flange_link))
+              if arm_value not in links]
+    errors += [f"{where}: arm.collision.fixed_links: {name!r} is not a link of {arm.urdf}"
+               for name in arm.collision.fixed_links if name not in links]
+    if errors:
+        return errors
+    parent_joint = {joint.find("child").get("link"): joint for joint in root.iter("joint")}
+    chain, link = [], arm.flange_link
+    while link != arm.base_link:
+        if link not in parent_joint:
+            return [f"{where}: arm.flange_link={arm.flange_link!r} is not below arm.base_link={arm.base_link!r} in {arm.urdf}"]
+        joint = parent_joint[link]
+        if joint.get("type") in ("revolute", "continuous", "prismatic"):
+            chain.append(joint)
+        link = joint.find("parent").get("link")
+    chain.reverse()
+    names = [joint.get("name") for joint in chain]
+    joints = arm.joints
+    for key in ("lower_deg", "upper_deg", "max_speed_deg_s", "max_acceleration_deg_s2"):
+        if len(joints[key]) != len(chain):
+            errors.append(f"{where}: arm.joints.{key} has {len(joints[key])} values, expected one per joint "
+                          f"of the chain {arm.base_link} -> {arm.flange_link}: {len(chain)} ({', '.join(names)})")
+    if len(arm.home_deg) != len(chain):
+        errors.append(f"{where}: arm.home_deg has {len(arm.home_deg)} values, expected {len(chain)} ({', '.join(names)})")
+    if errors:
+        return errors
+    for k, joint in enumerate(chain):
+        low, high = joints.lower_deg[k], joints.upper_deg[k]
+        limit = joint.find("limit")
+        if low >= high:
+            errors.append(f"{where}: joint {names[k]}: arm.joints.lower_deg[{k}]={low} >= upper_deg[{k}]={high}")
+        if limit is not None and joint.get("type") != "continuous":
+            urdf_low, urdf_high = math.degrees(float(limit.get("lower", 0))), math.degrees(float(limit.get("upper", 0)))
+            if low < urdf_low - 1e-3 or high > urdf_high + 1e-3:
+                errors.append(f"{where}: joint {names[k]}: limits [{low}, {high}] deg exceed the URDF's "
+                              f"[{urdf_low:.3f}, {urdf_high:.3f}] deg")
+        if not low <= arm.home_deg[k] <= high:
+            errors.append(f"{where}: arm.home_deg[{k}]={arm.home_deg[k]} is outside joint {names[k]}'s limits [{low}, {high}] deg")
+        for key in ("max_speed_deg_s", "max_acceleration_deg_s2"):
+            if joints[key][k] <= 0:
+                errors.append(f"{where}: arm.joints.{key}[{k}]={joints[key][k]}: expected a number > 0")
+    region = arm.board.search_region
+    if not (_vector(3)(region.min) and _vector(3)(region.max)) or any(a > b for a, b in zip(region.min, region.max)):
+        errors.append(f"{where}: arm.board.search_region min={list(region.min)} max={list(region.max)}: "
+                      "expected two 3-vectors with min <= max (the box where board=auto may put the board centre)")
+    if not arm.board.orientations:
+        errors.append(f"{where}: arm.board.orientations is empty: expected vertical and/or horizontal")
     return errors

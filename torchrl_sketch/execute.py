@@ -1,13 +1,16 @@
-"""TEO draws a sketch: ``python -m torchrl_sketch.execute [robot=sapien|kinematic] [sketch.category=...] [sketch.file=PATH]``.
+"""An arm draws a sketch: ``python -m torchrl_sketch.execute [robot=sapien|kinematic] [arm=teo|panda|xarm_lite6]
+[board=arm|auto] [sketch.category=...] [sketch.file=PATH]``.
 
 Reference (a Quick, Draw! drawing, or the user's own ndjson / SVG / PNG / JPEG file) -> waypoints
-(the agent redrawing it, the expert's plan, or a ``waypoints.json``) -> robot cartesian gridmap
-(Eq. 7) -> batched IK on TEO's right arm -> SAPIEN execution (``robot=sapien``) or forward
-kinematics only (``robot=kinematic``). Everything lands in the Hydra run directory: the waypoint
+(the agent redrawing it, the expert's plan, or a ``waypoints.json``) -> the robot side built once
+from the config (:func:`torchrl_sketch.robot.setup.build`: arm, board, gridmap, IK, timing) ->
+its backend (:mod:`torchrl_sketch.robot.backends`: SAPIEN execution with ``robot=sapien``, forward
+kinematics only with ``robot=kinematic``). Everything lands in the Hydra run directory: the waypoint
 plot, the executed sketch (84 px and high resolution), the camera video (MP4 and GIF) with a
-contact sheet of key frames, the joint trajectory, the strokes as SVG, the end-effector path as CSV
-and ``metrics.json`` (similarities, tracking error in mm, pen contact, penetration, joint speeds,
-collisions, timings).
+contact sheet of key frames, the timed joint trajectory (``trajectory.json``, ROS 2
+JointTrajectory layout), the strokes as SVG, the end-effector path as CSV, the board pose
+(``board.json``) and ``metrics.json`` (similarities, tracking error in mm, pen contact,
+penetration, joint speeds, collisions, timings).
 
 As a function (for a web service or a notebook): ``run(compose_config("execute", overrides), out_dir)``
 returns the metrics dict and writes the same files into ``out_dir``.
@@ -17,7 +20,6 @@ from __future__ import annotations
 
 import json
 import logging
-import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -27,12 +29,10 @@ import torch
 from omegaconf import DictConfig
 
 from torchrl_sketch import canvas as cv
-from torchrl_sketch.config import to_container  # importing it registers the config schemas
+from torchrl_sketch.config import to_container  # noqa: F401 - importing it registers the config schemas
 from torchrl_sketch.data import Drawing, build_references, drawing_to_canvas, load_category, rasterize
 from torchrl_sketch.data.images import read_sketch_file
 from torchrl_sketch.evaluation.figures import sketch_figure
-from torchrl_sketch.robot.gridmap import Gridmap, Whiteboard, pen_path
-from torchrl_sketch.robot.kinematics import IKConfig, IKResult, TeoArm, solve_path
 from torchrl_sketch.robot.outputs import pen_down_strokes
 from torchrl_sketch.runs import REPO_ROOT, start_run
 
@@ -108,60 +108,6 @@ def commanded_canvas(waypoints: np.ndarray, canvas_size: int) -> np.ndarray:
     return cv.rasterize_strokes(pen_down_strokes(waypoints), canvas_size)
 
 
-# -------------------------------------------------------- components, built from the composed config
-def make_gridmap(robot_cfg: DictConfig, canvas_size: int = cv.CANVAS_SIZE) -> Gridmap:
-    """The whiteboard and gridmap of ``robot.board`` / ``robot.gridmap``."""
-    board = to_container(robot_cfg.board)
-    whiteboard = Whiteboard(**{key: tuple(value) if isinstance(value, list) else value for key, value in board.items()})
-    return Gridmap(whiteboard, cell_size=robot_cfg.gridmap.cell_size, pen_lift=robot_cfg.gridmap.pen_lift, canvas_size=canvas_size)
-
-
-def make_ik_config(robot_cfg: DictConfig) -> IKConfig:
-    return IKConfig(**to_container(robot_cfg.ik))
-
-
-def make_sim_config(robot_cfg: DictConfig):
-    from torchrl_sketch.robot.scene import SimConfig
-
-    if robot_cfg.sim is None:
-        raise ValueError(f"robot={robot_cfg.name} has no simulation settings (robot.sim is null); use robot=sapien")
-    return SimConfig(**to_container(robot_cfg.sim))
-
-
-def plan(waypoints: np.ndarray, gridmap: Gridmap, arm: TeoArm, ik: IKConfig, retreat: float
-         ) -> tuple[np.ndarray, np.ndarray, IKResult]:
-    """Marker path (rows ``(x, y, on_board)``), its root-frame targets and the IK solution of all of them.
-
-    After the last waypoint the marker lifts in place, then backs off to ``retreat`` metres in front
-    of the board centre (``robot.gridmap.retreat``), leaving the finished drawing in view: in front of
-    the centre rather than of the last point, which may lie on the edge of the arm's reach.
-    """
-    states = pen_path(waypoints)
-    if states[-1, 2]:
-        states = np.vstack([states, [states[-1, 0], states[-1, 1], 0]])
-    targets = gridmap.targets(states)
-    if retreat > 0:
-        states = np.vstack([states, states[-1:]])
-        targets = np.vstack([targets, np.asarray(gridmap.board.centre) + retreat * gridmap.board.axes()[2]])
-    result = solve_path(arm, torch.as_tensor(targets), torch.as_tensor(gridmap.approach), ik)
-    return states, targets, result
-
-
-def kinematic_ink(tips: np.ndarray, gridmap: Gridmap, threshold: float) -> list[np.ndarray]:
-    """Ink polylines (canvas units) of a tip path: runs of consecutive points within ``threshold`` of the board."""
-    xy, height = gridmap.to_canvas(tips)
-    strokes, current = [], []
-    for point, touching in zip(xy, height < threshold):
-        if touching:
-            current.append(point)
-        elif current:
-            strokes.append(np.asarray(current))
-            current = []
-    if current:
-        strokes.append(np.asarray(current))
-    return strokes
-
-
 def reference_drawing(cfg: DictConfig) -> tuple[Drawing, str]:
     """The reference drawing and a label: ``sketch.file`` if given, else ``sketch.category`` / ``sketch.index``."""
     if cfg.sketch.file:
@@ -176,91 +122,44 @@ def reference_drawing(cfg: DictConfig) -> tuple[Drawing, str]:
     return drawing, f"{cfg.sketch.category} #{cfg.sketch.index} ({drawing.key_id})"
 
 
+def sketch_waypoints(cfg: DictConfig) -> tuple[np.ndarray, np.ndarray, str, str]:
+    """Waypoints, reference canvas, label and source: from ``waypoints`` if given, else the policy on the sketch."""
+    if cfg.waypoints:
+        size, waypoints = load_waypoints_json(cfg.waypoints)
+        return waypoints, commanded_canvas(waypoints, size), Path(cfg.waypoints).name, "waypoints"
+    drawing, label = reference_drawing(cfg)
+    source = cfg.policy.value
+    return POLICIES[source](drawing, cfg), rasterize(drawing, cv.CANVAS_SIZE), label, source
+
+
 # ------------------------------------------------------------------------------------- the run
 def run(cfg: DictConfig, out_dir: str | Path, progress: Callable[[str], None] = lambda stage: None) -> dict:
-    """Check the config, plan, solve, execute and write every output of one sketch into ``out_dir``.
+    """Check the config, build the robot side, make the waypoints, execute them and write every output.
 
     The function entry of ``python -m torchrl_sketch.execute``: ``cfg`` is a composed ``execute``
     config (``torchrl_sketch.config.compose_config("execute", overrides)``); returns the metrics that
     ``out_dir/metrics.json`` holds. ``progress`` is told each stage as it begins: ``"planning"``,
     ``"simulating"`` or ``"kinematics"``, ``"writing outputs"`` (the browser app's robot jobs show it).
     """
+    import imageio.v2 as imageio
+
     from torchrl_sketch.robot import outputs
+    from torchrl_sketch.robot.backends import BACKENDS
+    from torchrl_sketch.robot.setup import build
 
     out_dir = start_run(cfg, Path(out_dir))
-    gridmap = make_gridmap(cfg.robot, cv.CANVAS_SIZE)
-    sim_config = make_sim_config(cfg.robot) if cfg.robot.simulate else None
-    if sim_config is not None:
-        from torchrl_sketch.robot.scene import check_render_request
-
-        check_render_request(sim_config)
-    if cfg.waypoints:
-        size, waypoints = load_waypoints_json(cfg.waypoints)
-        reference, label, source = commanded_canvas(waypoints, size), Path(cfg.waypoints).name, "waypoints"
-        gridmap = make_gridmap(cfg.robot, size)
-    else:
-        drawing, label = reference_drawing(cfg)
-        size, reference, source = cv.CANVAS_SIZE, rasterize(drawing, cv.CANVAS_SIZE), cfg.policy.value
-        waypoints = POLICIES[source](drawing, cfg)
-    log.info("sketch: %s, waypoints from %s (%d moves)", label, source, len(waypoints) - 1)
+    size = load_waypoints_json(cfg.waypoints)[0] if cfg.waypoints else cv.CANVAS_SIZE
+    setup = build(cfg, size)  # fails on a bad arm, board or render request before the waypoints are made
+    waypoints, reference, label, source = sketch_waypoints(cfg)
+    log.info("sketch: %s, waypoints from %s (%d moves), arm %s", label, source, len(waypoints) - 1, setup.spec.name)
     progress("planning")
+    result = BACKENDS[setup.backend](setup, waypoints, out_dir, progress)
+
     commanded = commanded_canvas(waypoints, size)
-    arm = TeoArm(resolve_path(cfg.robot.urdf))
-    start = time.perf_counter()
-    states, targets, ik = plan(waypoints, gridmap, arm, make_ik_config(cfg.robot), cfg.robot.gridmap.retreat)
-    ik_seconds = time.perf_counter() - start
-    reached = arm.forward(ik.q)[:, :3, 3].detach().numpy()
-    drawn = len(targets) - (1 if cfg.robot.gridmap.retreat > 0 else 0)  # the path without the final retreat
-    joint_step_deg = float(torch.rad2deg((ik.q[1:drawn] - ik.q[: drawn - 1]).abs().max())) if drawn > 1 else 0.0
-    log.info("IK: %d targets in %.3f s, max error %.3f mm, max joint step along the sketch %.2f deg", len(targets),
-             ik_seconds, ik.max_position_error * 1e3, joint_step_deg)
-
-    metrics: dict = {
-        "sketch": label,
-        "source": source,
-        "robot": cfg.robot.name,
-        "moves": int(len(waypoints) - 1),
-        "path_points": int(len(targets)),
-        "ik_seconds": ik_seconds,
-        "ik_max_error_m": ik.max_position_error,
-        "ik_max_tilt_deg": float(ik.tilt_deg.max()),
-        "ik_max_joint_step_deg": joint_step_deg,  # between neighbouring targets of the sketch (a branch flip shows here)
-    }
-    progress("simulating" if sim_config is not None else "kinematics")
-    if sim_config is not None:
-        from torchrl_sketch.robot.scene import DrawingScene
-        from torchrl_sketch.robot.tracking import execution_metrics
-
-        scene = DrawingScene(gridmap, sim_config, arm.urdf_path)
-        log.info("SAPIEN: %s", scene.render_note)
-        start = time.perf_counter()
-        execution = scene.execute(ik.q.detach().numpy(), targets)
-        metrics["sim_wall_seconds"] = time.perf_counter() - start
-        metrics["sim_time_s"] = execution.duration
-        metrics["rendered"] = execution.rendered
-        metrics["render_note"] = execution.render_note
-        metrics.update(execution_metrics(execution, targets, scene.on_board(targets), gridmap, sim_config.ink_threshold,
-                                         sim_config.joint_speed_limit_deg))
-        executed, image = execution.canvas, execution.image
-        np.savez_compressed(
-            out_dir / "execution.npz", times=execution.times, q_command=execution.q_command, q_actual=execution.q_actual,
-            qvel=execution.qvel, tip=execution.tip, inking=execution.inking, segment=execution.segment,
-        )
-        if execution.frames:
-            start = time.perf_counter()
-            videos = outputs.save_video(execution.frames, out_dir, sim_config.camera_fps)
-            metrics.update(videos)
-            metrics["frames"] = len(execution.frames)
-            metrics["frame_size"] = list(execution.frames[0].shape[1::-1])
-            metrics["render_seconds"] = execution.render_seconds
-            metrics["render_ms_per_frame"] = 1e3 * execution.render_seconds / len(execution.frames)
-            metrics["video_write_seconds"] = time.perf_counter() - start
-    else:
-        from torchrl_sketch.robot.scene import rasterize_ink, rasterize_ink_image
-
-        ink = kinematic_ink(reached, gridmap, cfg.robot.ink_threshold)
-        executed, image = rasterize_ink(ink, size, tolerance=0.0), rasterize_ink_image(ink, size, cfg.robot.image_size)
+    executed, image = result.canvas, result.image
     executed_t, reference_t, commanded_t = (torch.from_numpy(a) for a in (executed, reference, commanded))
+    metrics: dict = {"sketch": label, "source": source, "robot": setup.backend, "arm": setup.spec.name,
+                     "board": setup.board, "moves": int(len(waypoints) - 1), **result.metrics}
     metrics.update(
         similarity_to_reference=float(cv.similarity(executed_t, reference_t)),
         mse_similarity_to_reference=float(cv.mse_similarity(executed_t, reference_t)),
@@ -268,16 +167,11 @@ def run(cfg: DictConfig, out_dir: str | Path, progress: Callable[[str], None] = 
         mse_similarity_to_commanded=float(cv.mse_similarity(executed_t, commanded_t)),
         commanded_similarity_to_reference=float(cv.similarity(commanded_t, reference_t)),
     )
-
-    import imageio.v2 as imageio
-
     progress("writing outputs")
     imageio.imwrite(out_dir / "executed_84.png", (255 * (1 - executed)).astype(np.uint8))
     imageio.imwrite(out_dir / f"executed_{image.shape[0]}.png", 255 - image)
     sketch_figure(out_dir / "waypoints.png", reference, commanded, waypoints, f"{label}: {source}")
-    outputs.write_svg(waypoints, out_dir / "strokes.svg", size, gridmap.cell_size)
-    outputs.write_end_effector_csv(out_dir / "end_effector_path.csv", states, targets, reached, gridmap)
-    outputs.write_joint_csv(out_dir / "joint_trajectory.csv", ik.q.detach().numpy(), arm.joint_names)
+    outputs.write_svg(waypoints, out_dir / "strokes.svg", size, setup.gridmap.cell_size)
     (out_dir / "waypoints.json").write_text(json.dumps({"canvas_size": size, "waypoints": waypoints.tolist()}))
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
     log.info("metrics: %s", json.dumps(metrics))

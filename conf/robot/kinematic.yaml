@@ -1,4 +1,5 @@
-# TEO's right arm, IK only (no simulation): the executed sketch is the forward kinematics of the IK solution.
+# IK only (no simulation): the executed sketch is the forward kinematics of the IK solution, for any
+# arm (conf/arm/, the board in conf/board/).
 # Types and ranges: torchrl_sketch/config.py (RobotConfig); these values are the only defaults.
 defaults:
   - schema
@@ -6,18 +7,6 @@ defaults:
 
 name: kinematic
 simulate: false
-urdf: robots/teo/teo.urdf     # relative to the repository root
-
-# Whiteboard in TEO's root frame RootWaist (X forward, Y left, Z up; 0.845 m above the floor).
-# The paper gives no board pose: this one lies inside the arm's reachable patch with the marker
-# within 20 deg of the normal (robots/teo/README.md): 0.60 m in front of the pelvis axis, 0.40 m to
-# the right (in front of the right shoulder, y = -0.347), centre 1.05 m above the floor.
-board:
-  centre: [0.60, -0.40, 0.205]  # centre of the drawing area on the drawn surface (m)
-  normal: [-1.0, 0.0, 0.0]      # out of the drawn face, towards the robot
-  up: [0.0, 0.0, 1.0]           # canvas up; canvas right = up x normal = -Y (robot's right)
-  size: [0.60, 0.45]            # board width, height (m)
-  thickness: 0.02
 
 # Robot cartesian gridmap (Eq. 7): cells l1 x l1 x l2.
 gridmap:
@@ -39,6 +28,12 @@ ik:
   seed_restarts: 16
   seed: 0
   on_unreachable: raise     # raise | warn
+
+# The joint path is timed within the arm's joint speed and acceleration limits (conf/arm/) and these
+# tip speed caps: trajectory.json, which robot=sapien follows.
+trajectory:
+  draw_speed: 0.04    # m/s tip speed cap while drawing
+  travel_speed: 0.15  # m/s tip speed cap for pen-up moves, lifts and touch-downs
 
 sim: null             # robot=sapien adds the simulation settings
 ink_threshold: 0.002  # m: tip height above the surface that still inks

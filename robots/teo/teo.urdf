@@ -19,17 +19,15 @@
   At q = 0 the arm hangs straight down. Lengths: shoulder lateral offset 0.34692, trunk joints 0.1932
   above the root, shoulder 0.305 above the trunk joints, upper arm 0.32901, forearm 0.215 (elbow to
   wrist pitch axis), wrist axis to F/T flange 0.09, flange to TCP 0.0975.
-  The marker (an assumption: the paper does not give the grasp) is held along z_tcp with its tip
-  0.10 m beyond RightArmTCP; the tip is the frame "marker_tip".
+  The marker (an assumption: the paper does not give the grasp) is not in this file: it is added at
+  RightArmTCP_link from conf/arm/teo.yaml (marker), held along z_tcp with its tip 0.10 m beyond the TCP.
 -->
-<robot name="teo_right_arm_marker">
+<robot name="teo_right_arm">
 
   <!-- Colours of the gz-sim model (parts/*.sdf): light blue-grey arm, red torso, black pelvis. -->
   <material name="teo_grey"><color rgba="0.792157 0.819608 0.933333 1"/></material>
   <material name="teo_red"><color rgba="0.905882 0 0.172549 1"/></material>
   <material name="teo_black"><color rgba="0.08 0.08 0.09 1"/></material>
-  <material name="marker_body"><color rgba="0.95 0.95 0.95 1"/></material>
-  <material name="marker_ink"><color rgba="0.05 0.05 0.6 1"/></material>
 
   <!-- Root frame: pelvis centre on the trunk axis, 0.845 m above the soles. Pelvis box from RootWaist_links.stl. -->
   <link name="RootWaist">
@@ -248,41 +246,5 @@
     <origin xyz="0 0 -0.0975" rpy="0 3.14159265358979 0"/>
   </joint>
   <link name="RightArmTCP_link"/>
-
-  <!-- Whiteboard marker grasped at the TCP along z_tcp: body 0.13 m long, 18 mm wide, tip 0.10 m beyond the TCP.
-       Visual only: ink is deposited by the tip's distance to the board (felt-tip compliance). -->
-  <joint name="MarkerGrasp" type="fixed">
-    <parent link="RightArmTCP_link"/>
-    <child link="marker"/>
-    <origin xyz="0 0 0" rpy="0 0 0"/>
-  </joint>
-  <link name="marker">
-    <inertial>
-      <origin xyz="0 0 0.035"/>
-      <mass value="0.015"/>
-      <inertia ixx="0.00002" ixy="0" ixz="0" iyy="0.00002" iyz="0" izz="0.000001"/>
-    </inertial>
-    <visual>
-      <origin xyz="0 0 0.03"/>
-      <geometry><cylinder radius="0.009" length="0.12"/></geometry>
-      <material name="marker_body"/>
-    </visual>
-    <visual>
-      <origin xyz="0 0 0.095"/>
-      <geometry><cylinder radius="0.003" length="0.01"/></geometry>
-      <material name="marker_ink"/>
-    </visual>
-    <collision>
-      <origin xyz="0 0 0.03"/>
-      <geometry><cylinder radius="0.009" length="0.12"/></geometry>
-    </collision>
-  </link>
-
-  <joint name="MarkerTip" type="fixed">
-    <parent link="marker"/>
-    <child link="marker_tip"/>
-    <origin xyz="0 0 0.10" rpy="0 0 0"/>
-  </joint>
-  <link name="marker_tip"/>
 
 </robot>

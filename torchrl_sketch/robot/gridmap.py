@@ -6,11 +6,11 @@ position and moves by ``P_cartesian = P_current + p_agent * l1``; the second lay
 absolute canvas position through one affine map, which is what :meth:`Gridmap.targets` does (and
 :meth:`Gridmap.step` is Eq. 7 literally).
 
-Orientation (TEO's root frame: X forward, Y left, Z up). The board is vertical in front of the
-robot and the robot draws on the face it looks at, so the drawing is read by someone looking at that
-face from the robot's side, i.e. looking along +X. For that viewer canvas right (+x) is the robot's
-right (-Y) and canvas down (+y) is down (-Z); the board normal points out of the drawn face, towards
-the robot (-X). In general ``right = normalize(up x normal)`` and ``down = right x normal``.
+Orientation (the arm's base frame, e.g. X forward, Y left, Z up). The drawing is read by someone
+looking at the drawn face, the way the robot looks at it: ``right = normalize(up x normal)`` and
+``down = right x normal``, with the normal out of the drawn face. For an upright board facing the
+robot (normal -X, up +Z) canvas right is the robot's right (-Y) and canvas down is down (-Z); for a
+flat board (normal +Z, up +X, away from the robot) canvas down points back towards the robot.
 """
 
 from __future__ import annotations
@@ -30,12 +30,12 @@ def _unit(vector, name: str) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Whiteboard:
-    """A flat board in TEO's root frame.
+    """A flat board in the arm's base frame.
 
     ``centre`` is the centre of the drawing area on the drawn surface; ``normal`` points out of the
     drawn face (towards the robot); ``up`` fixes the board's roll (canvas up); ``size`` (width,
-    height) and ``thickness`` are the physical board in metres. The values are ``robot.board`` of
-    ``conf/robot/kinematic.yaml``.
+    height) and ``thickness`` are the physical board in metres. The values are the composed ``board``
+    node (``conf/board/``: the arm's own pose, or one that ``board=auto`` found).
     """
 
     centre: tuple[float, float, float]

@@ -1,4 +1,4 @@
-"""TEO's right arm as a pytorch-kinematics chain, and a batched IK solver for whole sketches.
+"""An arm as a pytorch-kinematics chain, and a batched IK solver for whole sketches.
 
 The solver treats a sketch as one batch: every end-effector target of the path is solved at once
 with damped least-squares (Levenberg-Marquardt) steps on the marker-tip position, plus a soft cone
@@ -17,53 +17,51 @@ import functools
 import math
 import warnings
 from dataclasses import dataclass
-from pathlib import Path
 
 import pytorch_kinematics as pk
 import torch
 
-TEO_URDF = Path(__file__).resolve().parents[2] / "robots" / "teo" / "teo.urdf"
-TIP_LINK = "marker_tip"
-TCP_LINK = "RightArmTCP_link"
-JOINT_SPEED_LIMIT = math.radians(50.0)  # rad/s, maxVel of TEO's iPOS drives (common-ipos.ini)
-
+from torchrl_sketch.robot.arm import TIP_LINK, ArmSpec
 
 @functools.lru_cache(maxsize=None)
-def _load_chain(urdf_path: str, end_link: str, dtype: torch.dtype) -> pk.SerialChain:
-    data = Path(urdf_path).read_bytes()
-    return pk.build_serial_chain_from_urdf(data, end_link).to(dtype=dtype)
+def _load_chain(urdf_text: str, base_link: str, end_link: str, dtype: torch.dtype) -> pk.SerialChain:
+    return pk.build_serial_chain_from_urdf(urdf_text.encode(), end_link, base_link).to(dtype=dtype)
 
 
-class TeoArm:
-    """TEO's 6-DoF right arm (trunk fixed) from ``robots/teo/teo.urdf``, ending at ``end_link``.
+class Arm:
+    """The serial chain of an arm (``conf/arm/<name>.yaml``) from its base link to the marker tip.
 
-    ``lower``/``upper`` are the real robot's soft joint limits (rad), in the chain's joint order
-    (shoulder pitch, shoulder roll, shoulder yaw, elbow pitch, wrist yaw, wrist pitch).
+    ``lower``/``upper`` are the arm config's joint limits (rad), in the chain's joint order, and
+    ``home`` its home posture; ``end_link`` may name another link of the chain (the flange, say).
     """
 
-    def __init__(self, urdf_path: str | Path = TEO_URDF, end_link: str = TIP_LINK, dtype: torch.dtype = torch.float64):
-        urdf_path = Path(urdf_path)
-        if not urdf_path.is_file():
-            raise FileNotFoundError(f"TEO URDF not found: {urdf_path}")
-        self.urdf_path = urdf_path
-        self.chain = _load_chain(str(urdf_path), end_link, dtype)
+    def __init__(self, spec: ArmSpec, end_link: str = TIP_LINK, dtype: torch.dtype = torch.float64):
+        self.spec = spec
+        self.chain = _load_chain(spec.urdf_text(), spec.base_link, end_link, dtype)
         self.end_link = end_link
         self.dtype = dtype
         self.joint_names: list[str] = self.chain.get_joint_parameter_names()
-        low, high = self.chain.get_joint_limits()
-        self.lower = torch.tensor(low, dtype=dtype)
-        self.upper = torch.tensor(high, dtype=dtype)
+        if len(self.joint_names) != len(spec.lower_deg):
+            raise ValueError(f"arm={spec.name}: {spec.urdf} has {len(self.joint_names)} joints from {spec.base_link} "
+                             f"to {end_link}, the arm config limits {len(spec.lower_deg)}")
+        self.lower = torch.deg2rad(torch.tensor(spec.lower_deg, dtype=dtype))
+        self.upper = torch.deg2rad(torch.tensor(spec.upper_deg, dtype=dtype))
+        self.home = torch.deg2rad(torch.tensor(spec.home_deg, dtype=dtype))
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
 
     @property
     def dof(self) -> int:
         return len(self.joint_names)
 
     def forward(self, q: torch.Tensor) -> torch.Tensor:
-        """End-link poses ``[B, 4, 4]`` in the root frame for joint angles ``q`` ``[B, 6]`` (rad)."""
+        """End-link poses ``[B, 4, 4]`` in the base frame for joint angles ``q`` ``[B, dof]`` (rad)."""
         return self.chain.forward_kinematics(torch.as_tensor(q, dtype=self.dtype).reshape(-1, self.dof)).get_matrix()
 
     def jacobian(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Geometric Jacobian ``[B, 6, 6]`` (linear rows first, root frame) and end-link poses ``[B, 4, 4]``."""
+        """Geometric Jacobian ``[B, 6, dof]`` (linear rows first, base frame) and end-link poses ``[B, 4, 4]``."""
         return self.chain.jacobian(q, ret_eef_pose=True)
 
 
@@ -100,7 +98,7 @@ class IKConfig:
 class IKResult:
     """Joint trajectory for a target path and how well each target is met.
 
-    ``q`` ``[N, 6]`` rad; ``position_error`` ``[N]`` m (tip to target); ``tilt_deg`` ``[N]`` angle of
+    ``q`` ``[N, dof]`` rad; ``position_error`` ``[N]`` m (tip to target); ``tilt_deg`` ``[N]`` angle of
     the marker axis from the board normal; ``orientation_error_deg`` ``[N]`` excess over the cone;
     ``reachable`` ``[N]`` bool; ``max_joint_step_deg`` the largest change of any joint between
     neighbouring targets (a branch flip would show up here).
@@ -122,7 +120,7 @@ class IKResult:
 class UnreachableWaypointsError(ValueError):
     """Raised when IK cannot meet some targets; ``indices`` and ``miss_mm`` say which and by how much."""
 
-    def __init__(self, indices: list[int], miss_mm: list[float], tilt_excess_deg: list[float]):
+    def __init__(self, indices: list[int], miss_mm: list[float], tilt_excess_deg: list[float], arm: str = "the arm"):
         self.indices, self.miss_mm, self.tilt_excess_deg = indices, miss_mm, tilt_excess_deg
         shown = ", ".join(
             f"#{i}: {m:.1f} mm" + (f" (marker {t:.1f} deg outside the tilt cone)" if t > 0 else "")
@@ -130,13 +128,13 @@ class UnreachableWaypointsError(ValueError):
         )
         more = f" and {len(indices) - 10} more" if len(indices) > 10 else ""
         super().__init__(
-            f"{len(indices)} waypoint(s) unreachable by TEO's right arm: {shown}{more}. "
-            "Move the board (board.centre / board.normal) or shrink the drawing (gridmap.cell_size)."
+            f"{len(indices)} waypoint(s) unreachable by {arm}: {shown}{more}. Move the board (arm.board.centre / "
+            "arm.board.normal, or board=auto) or shrink the drawing (robot.gridmap.cell_size)."
         )
 
 
-def _residuals(arm: TeoArm, q, targets, approach, cos_max, config: IKConfig):
-    """Task residual ``[B, 4]`` (position error, weighted cone violation) and its Jacobian ``[B, 4, 6]``."""
+def _residuals(arm: Arm, q, targets, approach, cos_max, config: IKConfig):
+    """Task residual ``[B, 4]`` (position error, weighted cone violation) and its Jacobian ``[B, 4, dof]``."""
     J, pose = arm.jacobian(q)
     position, tool_z = pose[:, :3, 3], pose[:, :3, 2]
     cos_tilt = (tool_z * approach).sum(-1).clamp(-1.0, 1.0)
@@ -160,7 +158,7 @@ def _lm_iterations(arm, q, targets, approach, config: IKConfig, active: torch.Te
     Without ``smooth`` converged rows stop early.
     """
     cos_max = math.cos(math.radians(config.max_tilt_deg))
-    eye4, eye6 = torch.eye(4, dtype=q.dtype), torch.eye(arm.dof, dtype=q.dtype)
+    eye4, eye_dof = torch.eye(4, dtype=q.dtype), torch.eye(arm.dof, dtype=q.dtype)
     done_pos = 0.1 * config.position_tolerance
     iterations = 0
     for _ in range(config.smoothing_iterations if smooth else config.iterations):
@@ -177,7 +175,7 @@ def _lm_iterations(arm, q, targets, approach, config: IKConfig, active: torch.Te
             padded = torch.cat([q[:1], q, q[-1:]])
             posture = 0.5 * (padded[:-2] + padded[2:])
         if posture is not None:
-            null_space = eye6 - jac.mT @ jjt_inv_j
+            null_space = eye_dof - jac.mT @ jjt_inv_j
             dq = dq + config.posture_gain * (null_space @ (posture - q).unsqueeze(-1)).squeeze(-1)
         scale = (config.max_step_rad / dq.abs().amax(-1, keepdim=True).clamp_min(1e-12)).clamp(max=1.0)
         q_new = torch.maximum(torch.minimum(q + dq * scale, arm.upper), arm.lower)
@@ -194,7 +192,7 @@ def _evaluate(arm, q, targets, approach, config: IKConfig):
     return position_error, tilt, excess, reachable
 
 
-def solve_seed(arm: TeoArm, target: torch.Tensor, approach: torch.Tensor, config: IKConfig) -> tuple[torch.Tensor, bool]:
+def solve_seed(arm: Arm, target: torch.Tensor, approach: torch.Tensor, config: IKConfig) -> tuple[torch.Tensor, bool]:
     """A well-conditioned solution for one target: the converged random start farthest from the joint limits.
 
     Returns the joint angles and whether they meet the target.
@@ -202,7 +200,7 @@ def solve_seed(arm: TeoArm, target: torch.Tensor, approach: torch.Tensor, config
     generator = torch.Generator().manual_seed(config.seed)
     span = arm.upper - arm.lower
     starts = arm.lower + span * torch.rand(config.seed_restarts, arm.dof, generator=generator, dtype=arm.dtype)
-    starts[0] = 0.0  # arm hanging down: the robot's rest pose
+    starts[0] = arm.home
     targets = target.expand(config.seed_restarts, 3)
     approaches = approach.expand(config.seed_restarts, 3)
     q, _ = _lm_iterations(arm, starts, targets, approaches, config, torch.ones(len(starts), dtype=torch.bool))
@@ -214,7 +212,7 @@ def solve_seed(arm: TeoArm, target: torch.Tensor, approach: torch.Tensor, config
 
 
 def solve_path(
-    arm: TeoArm,
+    arm: Arm,
     targets: torch.Tensor,
     approach: torch.Tensor,
     config: IKConfig,
@@ -265,7 +263,8 @@ def solve_path(
     if not bool(reachable.all()):
         failed = torch.nonzero(~reachable).flatten()
         error = UnreachableWaypointsError(
-            failed.tolist(), (position_error[failed] * 1e3).detach().tolist(), excess[failed].detach().tolist()
+            failed.tolist(), (position_error[failed] * 1e3).detach().tolist(), excess[failed].detach().tolist(),
+            arm.spec.description,
         )
         if config.on_unreachable == "raise":
             raise error
@@ -273,7 +272,7 @@ def solve_path(
     return result
 
 
-def _path_seed(arm: TeoArm, targets: torch.Tensor, approach: torch.Tensor, config: IKConfig) -> torch.Tensor:
+def _path_seed(arm: Arm, targets: torch.Tensor, approach: torch.Tensor, config: IKConfig) -> torch.Tensor:
     """Seed from the first target; if that one is out of reach, from the other target nearest the path's centroid."""
     seed_q, reached = solve_seed(arm, targets[0], approach[0], config)
     if not reached and len(targets) > 1:

@@ -1,26 +1,27 @@
-"""TEO draws on a whiteboard in SAPIEN 3: PD joint tracking, ink, collision reports and camera views.
+"""An arm draws on a whiteboard in SAPIEN 3: PD joint tracking, ink, collision reports and camera views.
 
-The articulated robot (``robots/teo/teo.urdf``: TEO's meshes as visuals, primitive collision shapes)
-follows an IK joint trajectory with its PD joint drives; the commanded joint path is linearly
-interpolated between path points at no more than TEO's joint speed limit and the Cartesian speed
-caps (``draw_speed`` on the board, ``travel_speed`` in the air), with the matching velocity as the
-drives' feed-forward. Gravity and Coriolis forces are compensated (``compute_passive_force``), as the
-real arm's controller does.
+The articulated robot (the arm's URDF with the marker mounted, :mod:`torchrl_sketch.robot.arm`)
+follows a timed joint trajectory (:mod:`torchrl_sketch.robot.trajectory`) with its PD joint drives:
+every physics step the drive targets are the trajectory's positions and velocities at that time.
+Gravity and Coriolis forces are compensated (``compute_passive_force``), as a real arm's controller
+does.
 
-Ink: the felt tip (the marker's last 10 mm) has no collision shape; wherever the tip is within
-``ink_threshold`` of the board's drawn surface (or past it) inside the drawing area, the board is
-marked. Ink is recorded in board coordinates and mapped back through the gridmap, so it does not
-depend on the renderer and a perfect execution reproduces the commanded canvas.
+Ink: the felt tip has no collision shape; wherever the tip is within ``ink_threshold`` of the
+board's drawn surface (or past it) inside the drawing area, the board is marked. Ink is recorded in
+board coordinates and mapped back through the gridmap, so it does not depend on the renderer and a
+perfect execution reproduces the commanded canvas.
 
-Collisions: the arm's links and the marker body collide with the trunk and the board (links of the
-arm do not collide with each other: neighbours overlap at the joints by construction). PhysX reports
-every pair closer than the obstacles' contact offset, so each step yields the clearance of every arm
-link near the trunk or the board, and a touch (separation <= 0) is a collision.
+Collisions: the moving links and the marker collide with the arm's fixed links
+(``arm.collision.fixed_links``: a humanoid's trunk, an arm's base) and the board; moving links do
+not collide with each other (neighbours overlap at the joints by construction). PhysX reports every
+pair closer than the obstacles' contact offset, so each step yields the clearance of every moving
+link near a fixed link or the board, and a touch (separation <= 0) is a collision.
 
 Rendering: only with a Vulkan device (``sapien.render.RenderSystem()`` succeeds). Without one the
 robot is loaded without its visuals (SAPIEN's URDF loader creates render materials while parsing
-them), and the run still simulates, inks and checks collisions. Two cameras (``sim.views``) film the
-run; the ink appears on the board as a texture that follows the tip.
+them), and the run still simulates, inks and checks collisions. The arm's two camera views
+(``arm.views``, placed in the board frame) film the run; the ink appears on the board as a texture
+that follows the tip.
 """
 
 from __future__ import annotations
@@ -28,7 +29,6 @@ from __future__ import annotations
 import functools
 import math
 import tempfile
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -36,28 +36,18 @@ import cv2
 import numpy as np
 
 from torchrl_sketch import canvas as cv
+from torchrl_sketch.robot.arm import TIP_LINK, ArmSpec, CameraView, write_urdf
 from torchrl_sketch.robot.gridmap import Gridmap
-from torchrl_sketch.robot.kinematics import TIP_LINK
+from torchrl_sketch.robot.trajectory import JointTrajectory
 
-TRUNK_LINKS = ("RootWaist", "FrontalTrunk")
 BOARD_NAME = "whiteboard"
-OBSTACLE_CONTACT_OFFSET = 0.05  # m: arm links closer than this to the trunk or the board report a clearance
+OBSTACLE_CONTACT_OFFSET = 0.05  # m: moving links closer than this to a fixed link or the board report a clearance
 INSTALL_VULKAN_HINT = (
     "install a Vulkan device: on a CPU-only Debian/Ubuntu machine `sudo bash ../shared/scripts/install-cpu-vulkan` "
     "(Mesa lavapipe), then `export VK_ICD_FILENAMES=/usr/share/vulkan/icd.d/lvp_icd.json`"
 )
 INK_COLOUR = (20, 30, 150)  # RGB of the marker's ink on the board texture
 BOARD_COLOUR = (245, 245, 242)  # RGB of the whiteboard (and of the ink texture's background)
-
-
-@dataclass(frozen=True)
-class CameraView:
-    """A camera at ``eye`` looking at ``target`` (root frame, metres), vertical field of view in degrees."""
-
-    name: str
-    eye: tuple[float, float, float]
-    target: tuple[float, float, float]
-    fov_deg: float
 
 
 @dataclass(frozen=True)
@@ -68,9 +58,6 @@ class SimConfig:
     stiffness: float
     damping: float
     force_limit: float
-    joint_speed_limit_deg: float
-    draw_speed: float
-    travel_speed: float
     settle_time: float
     ink_threshold: float
     image_size: int
@@ -78,13 +65,11 @@ class SimConfig:
     camera_width: int
     camera_height: int
     camera_fps: float
-    views: tuple[CameraView, ...]
     ink_texture_size: int
 
     def __post_init__(self):
         if self.render not in ("auto", "on", "off"):
             raise ValueError(f"sim.render must be 'auto', 'on' or 'off', got {self.render!r}")
-        object.__setattr__(self, "views", tuple(v if isinstance(v, CameraView) else CameraView(**v) for v in self.views))
 
 
 @functools.lru_cache(maxsize=1)
@@ -112,7 +97,7 @@ def check_render_request(config: SimConfig) -> None:
 
 @dataclass
 class Contact:
-    """The closest approach of one arm link to one obstacle during the run (``separation`` < 0: penetration)."""
+    """The closest approach of one moving link to one obstacle (``"fixed links"`` or ``"board"``; ``separation`` < 0: penetration)."""
 
     link: str
     obstacle: str
@@ -133,8 +118,8 @@ class Execution:
     Sampled every physics step: ``times``, ``q_command`` / ``q_actual`` / ``qvel`` (rad, rad/s),
     ``tip`` (root-frame marker-tip positions), ``inking``, ``segment`` (index of the path segment
     being followed: the trajectory from path point ``k`` to ``k + 1``; ``len(path) - 1`` while holding
-    at the end). ``contacts``: each arm link's closest approach to the trunk and the board when it
-    came within the obstacles' contact offset. ``frames``: RGB frames, the camera views side by side
+    at the end). ``contacts``: each moving link's closest approach to the fixed links and the board
+    when it came within the obstacles' contact offset. ``frames``: RGB frames, the camera views side by side
     (empty when not rendered); ``rendered``, ``render_note`` and ``render_seconds``.
     """
 
@@ -159,29 +144,6 @@ class Execution:
         return float(self.times[-1]) if len(self.times) else 0.0
 
 
-def interpolate_trajectory(
-    q: np.ndarray, timestep: float, speed_limit: float, min_durations: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per-step joint targets, velocities and segment indices through every row of ``q``.
-
-    Each segment takes at least the time the fastest-moving joint needs at ``speed_limit`` rad/s, and
-    at least ``min_durations[k]`` seconds (Cartesian speed caps). Row 0 of the output is ``q[0]``
-    (segment 0).
-    """
-    q = np.asarray(q, dtype=np.float64)
-    if min_durations is None:
-        min_durations = np.zeros(len(q) - 1)
-    targets, velocities, segments = [q[:1]], [np.zeros((1, q.shape[1]))], [np.zeros(1, np.int64)]
-    for k, (start, end, min_duration) in enumerate(zip(q[:-1], q[1:], min_durations)):
-        duration = max(np.abs(end - start).max() / speed_limit, float(min_duration))
-        steps = max(1, math.ceil(duration / timestep - 1e-9))
-        fraction = np.arange(1, steps + 1)[:, None] / steps
-        targets.append(start + fraction * (end - start))
-        velocities.append(np.repeat(((end - start) / (steps * timestep))[None], steps, axis=0))
-        segments.append(np.full(steps, k, np.int64))
-    return np.concatenate(targets), np.concatenate(velocities), np.concatenate(segments)
-
-
 def look_at(eye, target) -> np.ndarray:
     """SAPIEN camera pose (x forward, y left, z up) at ``eye`` looking at ``target``."""
     forward = np.asarray(target, float) - np.asarray(eye, float)
@@ -196,34 +158,13 @@ def look_at(eye, target) -> np.ndarray:
     return matrix
 
 
-def urdf_without_visuals(urdf_path: Path, folder: Path) -> Path:
-    """A copy of the URDF in ``folder`` with no ``<visual>`` or ``<material>`` and absolute mesh paths.
-
-    SAPIEN's URDF loader creates render materials while it parses visuals, which needs a Vulkan
-    device; the collision and inertial data it keeps are all a physics-only scene uses.
-    """
-    tree = ET.parse(urdf_path)
-    root = tree.getroot()
-    for parent in root.iter():
-        for child in list(parent):
-            if child.tag in ("visual", "material"):
-                parent.remove(child)
-    for mesh in root.iter("mesh"):
-        filename = Path(mesh.get("filename", ""))
-        if not filename.is_absolute():
-            mesh.set("filename", str((urdf_path.parent / filename).resolve()))
-    target = folder / urdf_path.name
-    tree.write(target)
-    return target
-
-
 class DrawingScene:
-    """A SAPIEN scene with TEO, a floor, the whiteboard of ``gridmap`` and (if rendering) lights and cameras."""
+    """A SAPIEN scene with the arm, a floor, the whiteboard of ``gridmap`` and (if rendering) lights and cameras."""
 
-    def __init__(self, gridmap: Gridmap, config: SimConfig, urdf_path: str | Path):
+    def __init__(self, gridmap: Gridmap, config: SimConfig, arm: ArmSpec):
         import sapien
 
-        self.gridmap, self.config = gridmap, config
+        self.gridmap, self.config, self.arm = gridmap, config, arm
         check_render_request(config)
         device_error = None if config.render == "off" else render_device_error()
         self.rendered = config.render != "off" and device_error is None
@@ -238,7 +179,7 @@ class DrawingScene:
         self.scene = sapien.Scene(systems)
         self.scene.timestep = config.timestep
         self._sapien = sapien
-        self._load_robot(Path(urdf_path))
+        self._load_robot()
         self._build_world()
         self.cameras = []
         if self.rendered:
@@ -246,22 +187,22 @@ class DrawingScene:
             self._build_cameras()
 
     # ------------------------------------------------------------------------------- building
-    def _load_robot(self, urdf_path: Path) -> None:
+    def _load_robot(self) -> None:
         loader = self.scene.create_urdf_loader()
         loader.fix_root_link = True
         with tempfile.TemporaryDirectory() as folder:
-            source = urdf_path if self.rendered else urdf_without_visuals(urdf_path, Path(folder))
-            builders, _, _ = loader.parse(str(source))
+            builders, _, _ = loader.parse(str(write_urdf(self.arm, Path(folder), visuals=self.rendered)))
+        fixed = set(self.arm.fixed_links)
         for link in builders[0].link_builders:
-            # arm links ignore each other (bit 1), trunk links each other (bit 2): arm vs trunk is checked
-            link.collision_groups[2] |= 2 if link.name in TRUNK_LINKS else 1
+            # moving links ignore each other (bit 1), fixed links each other (bit 2): moving vs fixed is checked
+            link.collision_groups[2] |= 2 if link.name in fixed else 1
         self.robot = builders[0].build(fix_root_link=True)
         self.joints = self.robot.get_active_joints()
         for joint in self.joints:
             joint.set_drive_property(self.config.stiffness, self.config.damping, self.config.force_limit)
         self.tip = self.robot.find_link_by_name(TIP_LINK)
         for link in self.robot.get_links():
-            if link.name in TRUNK_LINKS:
+            if link.name in fixed:
                 for shape in link.get_collision_shapes():
                     shape.set_contact_offset(OBSTACLE_CONTACT_OFFSET)
 
@@ -286,7 +227,7 @@ class DrawingScene:
         for shape in self.board.find_component_by_type(sapien.physx.PhysxRigidStaticComponent).get_collision_shapes():
             shape.set_contact_offset(OBSTACLE_CONTACT_OFFSET)
         floor = self.scene.create_actor_builder()
-        floor_pose = sapien.Pose([0, 0, -0.845], [0.7071068, 0, -0.7071068, 0])
+        floor_pose = sapien.Pose([0, 0, self.arm.floor_z], [0.7071068, 0, -0.7071068, 0])
         floor.add_plane_collision(floor_pose)
         if self.rendered:
             floor.add_plane_visual(floor_pose, [10, 10, 10], [0.55, 0.5, 0.45, 1])
@@ -320,20 +261,19 @@ class DrawingScene:
         self.scene.set_ambient_light([0.4, 0.4, 0.4])
         self.scene.add_directional_light([0.5, 0.3, -1.0], [0.8, 0.8, 0.8], shadow=True)
         self.scene.add_point_light([-0.2, 0.2, 0.9], [0.6, 0.6, 0.6])
-        for view in self.config.views:
+        for view in self.arm.views:
             camera = self.scene.add_camera(view.name, self.config.camera_width, self.config.camera_height,
                                            math.radians(view.fov_deg), 0.02, 10.0)
-            camera.entity.set_pose(sapien.Pose(look_at(view.eye, view.target)))
+            camera.entity.set_pose(sapien.Pose(look_at(*self.view_in_base_frame(view))))
             self.cameras.append(camera)
 
-    # ------------------------------------------------------------------------------- running
-    def segment_durations(self, tip_targets: np.ndarray) -> np.ndarray:
-        """Least time per path segment from the tip speed caps: ``draw_speed`` on the board, else ``travel_speed``."""
-        on_board = self.on_board(tip_targets)
-        drawing = on_board[:-1] & on_board[1:]
-        length = np.linalg.norm(np.diff(np.asarray(tip_targets, np.float64), axis=0), axis=1)
-        return length / np.where(drawing, self.config.draw_speed, self.config.travel_speed)
+    def view_in_base_frame(self, view: CameraView) -> tuple[np.ndarray, np.ndarray]:
+        """Eye and target of ``view`` in the arm's base frame: its board-frame offsets from the board centre."""
+        axes = np.stack(self.gridmap.board.axes(), axis=1)  # columns: canvas right, canvas down, out of the face
+        centre = np.asarray(self.gridmap.board.centre)
+        return centre + axes @ np.asarray(view.eye), centre + axes @ np.asarray(view.target)
 
+    # ------------------------------------------------------------------------------- running
     def on_board(self, tip_targets: np.ndarray) -> np.ndarray:
         """Which path points are on the drawn surface (pen down)."""
         _, height = self.gridmap.to_canvas(tip_targets)
@@ -369,12 +309,12 @@ class DrawingScene:
         """Keep, per (arm link, obstacle), the smallest separation PhysX reports this step."""
         for contact in self.scene.get_contacts():
             names = [body.entity.name for body in contact.bodies]
-            obstacle = next((n for n in names if n in TRUNK_LINKS or n == BOARD_NAME), None)
-            link = next((n for n in names if n not in TRUNK_LINKS and n not in (BOARD_NAME, "floor")), None)
+            obstacle = next((n for n in names if n in self.arm.fixed_links or n == BOARD_NAME), None)
+            link = next((n for n in names if n not in self.arm.fixed_links and n not in (BOARD_NAME, "floor")), None)
             if obstacle is None or link is None or not contact.points:
                 continue
             separation = min(point.separation for point in contact.points)
-            key = (link, "trunk" if obstacle in TRUNK_LINKS else "board")
+            key = (link, "board" if obstacle == BOARD_NAME else "fixed links")
             if key not in closest or separation < closest[key].separation:
                 closest[key] = Contact(link, key[1], float(separation), time)
 
@@ -383,25 +323,23 @@ class DrawingScene:
             joint.set_drive_target(float(value))
             joint.set_drive_velocity_target(float(speed))
 
-    def execute(self, q_path: np.ndarray, tip_targets: np.ndarray) -> Execution:
-        """Start at ``q_path[0]`` (pen lifted) and follow the path; returns ink, logs, contacts and frames.
+    def execute(self, trajectory: JointTrajectory) -> Execution:
+        """Start at the trajectory's first point (pen lifted) and follow it; returns ink, logs, contacts and frames.
 
-        ``tip_targets`` (the gridmap targets the IK solved) set the Cartesian speed caps per segment.
+        Every physics step drives the PD targets with the trajectory's positions and velocities at
+        the step's end time; after the trajectory's end the last point is held ``settle_time``.
         """
         import time as clock
 
         config, gridmap = self.config, self.gridmap
-        q_path = np.asarray(q_path, dtype=np.float64)
-        targets, velocities, segments = interpolate_trajectory(
-            q_path, config.timestep, math.radians(config.joint_speed_limit_deg), self.segment_durations(tip_targets)
-        )
-        hold = int(round(config.settle_time / config.timestep))
-        targets = np.concatenate([targets, np.repeat(targets[-1:], hold, axis=0)])
-        velocities = np.concatenate([velocities, np.zeros((hold, q_path.shape[1]))])
-        segments = np.concatenate([segments, np.full(hold, len(q_path) - 1)])
-        self.robot.set_qpos(q_path[0].astype(np.float32))
+        steps = math.ceil(trajectory.duration / config.timestep - 1e-9) + int(round(config.settle_time / config.timestep))
+        times = np.arange(1, steps + 1) * config.timestep
+        targets, velocities, segments = trajectory.sample(times)
+        segments = np.where(times > trajectory.duration, trajectory.path_points - 1, segments)
+        q_start = trajectory.positions[0]
+        self.robot.set_qpos(q_start.astype(np.float32))
         self.robot.set_qvel(np.zeros(len(self.joints), np.float32))
-        self._set_drive(q_path[0], np.zeros(len(self.joints)))
+        self._set_drive(q_start, np.zeros(len(self.joints)))
         half_area = gridmap.canvas_size / 2 + 0.5
         centre = (gridmap.canvas_size - 1) / 2
         frame_every = max(1, int(round(1.0 / (config.camera_fps * config.timestep))))
@@ -442,7 +380,7 @@ class DrawingScene:
             ink_strokes=strokes,
             canvas=rasterize_ink(strokes, gridmap.canvas_size),
             image=rasterize_ink_image(strokes, gridmap.canvas_size, config.image_size),
-            times=np.arange(1, len(targets) + 1) * config.timestep,
+            times=times,
             q_command=targets,
             q_actual=np.asarray(actual),
             qvel=np.asarray(speeds),

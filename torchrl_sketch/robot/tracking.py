@@ -9,6 +9,8 @@ tip cuts slightly late is measured against the path it is still on, not against 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from torchrl_sketch.robot.gridmap import Gridmap
@@ -50,15 +52,19 @@ def tracking_errors(execution: Execution, targets: np.ndarray, on_board: np.ndar
 
 def execution_metrics(
     execution: Execution, targets: np.ndarray, on_board: np.ndarray, gridmap: Gridmap, ink_threshold: float,
-    joint_speed_limit_deg: float,
+    joint_speed_limit_deg: Sequence[float],
 ) -> dict:
-    """``metrics.json`` figures of one simulated drawing: tracking, contact, penetration, speeds, collisions."""
+    """``metrics.json`` figures of one simulated drawing: tracking, contact, penetration, speeds, collisions.
+
+    ``joint_speed_limit_deg`` holds the arm's speed limit of every joint (deg/s).
+    """
     errors = tracking_errors(execution, targets, on_board)
     down = pen_down_steps(execution, on_board)
     _, height = gridmap.to_canvas(execution.tip)
     speed = np.rad2deg(np.abs(execution.qvel))
+    limits = np.asarray(joint_speed_limit_deg, np.float64)
     board = [c for c in execution.contacts if c.obstacle == "board"]
-    trunk = [c for c in execution.contacts if c.obstacle == "trunk"]
+    fixed = [c for c in execution.contacts if c.obstacle == "fixed links"]
     collisions = [c for c in execution.contacts if c.collides]
     return {
         "tracking_error_max_mm": float(errors.max() * 1e3) if len(errors) else 0.0,
@@ -69,14 +75,14 @@ def execution_metrics(
         "max_penetration_mm": float(max(0.0, -height.min()) * 1e3) if len(height) else 0.0,
         "max_joint_speed_deg_s": float(speed.max()) if len(speed) else 0.0,
         "max_joint_speed_per_joint_deg_s": speed.max(0).round(2).tolist() if len(speed) else [],
-        "joint_speed_limit_deg_s": float(joint_speed_limit_deg),
-        "joint_speed_ratio": float(speed.max() / joint_speed_limit_deg) if len(speed) else 0.0,
+        "joint_speed_limit_deg_s": limits.round(2).tolist(),
+        "joint_speed_ratio": float((speed / limits).max()) if len(speed) else 0.0,
         "collisions": len(collisions),
         "collision_pairs": [f"{c.link} - {c.obstacle} ({c.separation * 1e3:.1f} mm at {c.time:.2f} s)" for c in collisions],
         "min_clearance_board_mm": _clearance_mm(board),
         "min_clearance_board_link": board[0].link if board else None,
-        "min_clearance_trunk_mm": _clearance_mm(trunk),
-        "min_clearance_trunk_link": trunk[0].link if trunk else None,
+        "min_clearance_fixed_links_mm": _clearance_mm(fixed),  # the arm's base / a humanoid's trunk
+        "min_clearance_fixed_links_link": fixed[0].link if fixed else None,
     }
 
 
