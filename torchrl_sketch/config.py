@@ -558,8 +558,7 @@ class ArmBoardSchema:
     up: list[float] = MISSING
     size: list[float] = MISSING
     thickness: float = MISSING
-    orientations: list[BoardOrientation] = MISSING
-    search_region: BoardSearchRegionSchema = MISSING
+    search_regions: dict[str, BoardSearchRegionSchema] = MISSING  # by orientation: vertical, horizontal
     base_clearance: float = MISSING
 
 
@@ -847,10 +846,15 @@ def arm_errors(arm: DictConfig) -> list[str]:
         for key in ("max_speed_deg_s", "max_acceleration_deg_s2"):
             if joints[key][k] <= 0:
                 errors.append(f"{where}: arm.joints.{key}[{k}]={joints[key][k]}: expected a number > 0")
-    region = arm.board.search_region
-    if not (_vector(3)(region.min) and _vector(3)(region.max)) or any(a > b for a, b in zip(region.min, region.max)):
-        errors.append(f"{where}: arm.board.search_region min={list(region.min)} max={list(region.max)}: "
-                      "expected two 3-vectors with min <= max (the box where board=auto may put the board centre)")
-    if not arm.board.orientations:
-        errors.append(f"{where}: arm.board.orientations is empty: expected vertical and/or horizontal")
+    regions = arm.board.search_regions
+    orientations = [orientation.value for orientation in BoardOrientation]
+    if not regions:
+        errors.append(f"{where}: arm.board.search_regions is empty: expected a region for {' and/or '.join(orientations)}")
+    for orientation, region in regions.items():
+        key = f"arm.board.search_regions.{orientation}"
+        if orientation not in orientations:
+            errors.append(f"{where}: {key}: expected the orientations {', '.join(orientations)}")
+        if not (_vector(3)(region.min) and _vector(3)(region.max)) or any(a > b for a, b in zip(region.min, region.max)):
+            errors.append(f"{where}: {key} min={list(region.min)} max={list(region.max)}: expected two 3-vectors "
+                          "with min <= max (the box where board=auto may put the board centre)")
     return errors

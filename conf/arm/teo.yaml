@@ -43,10 +43,10 @@ board:
   up: [0.0, 0.0, 1.0]           # canvas up; canvas right = up x normal = -Y (robot's right)
   size: [0.60, 0.45]            # board width, height (m)
   thickness: 0.02
-  orientations: [vertical]      # board=auto: a standing humanoid draws on an upright board
-  search_region:                # board=auto puts the board centre inside this box (m)
-    min: [0.40, -0.60, 0.00]
-    max: [0.70, -0.20, 0.40]
+  search_regions:               # board=auto puts the board centre inside this box (m), upright only:
+    vertical:                   # a standing humanoid draws on an upright board
+      min: [0.40, -0.60, 0.00]
+      max: [0.70, -0.20, 0.40]
   base_clearance: 0.30          # board=auto: no part of the board nearer the root's vertical axis (m)
 
 # Camera views in the board frame: offsets from the board centre along (canvas right, canvas down,

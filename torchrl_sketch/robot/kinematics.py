@@ -161,12 +161,15 @@ def _lm_iterations(arm, q, targets, approach, config: IKConfig, active: torch.Te
     eye4, eye_dof = torch.eye(4, dtype=q.dtype), torch.eye(arm.dof, dtype=q.dtype)
     done_pos = 0.1 * config.position_tolerance
     iterations = 0
+    rows = torch.nonzero(active).squeeze(1)
     for _ in range(config.smoothing_iterations if smooth else config.iterations):
-        residual, jac, position, tilt, excess = _residuals(arm, q, targets, approach, cos_max, config)
+        # only the rows still moving are computed: the converged ones of a large batch cost nothing
+        q_rows = q[rows]
+        residual, jac, position, tilt, excess = _residuals(arm, q_rows, targets[rows], approach[rows], cos_max, config)
         if not smooth:
-            converged = (residual[:, :3].norm(dim=-1) < done_pos) & (excess < math.radians(0.05))
-            active = active & ~converged
-        if not bool(active.any()):
+            moving = ~((residual[:, :3].norm(dim=-1) < done_pos) & (excess < math.radians(0.05)))
+            rows, q_rows, residual, jac = rows[moving], q_rows[moving], residual[moving], jac[moving]
+        if len(rows) == 0:
             break
         iterations += 1
         jjt_inv_j = torch.linalg.solve(jac @ jac.mT + (config.damping**2) * eye4, jac)
@@ -175,11 +178,11 @@ def _lm_iterations(arm, q, targets, approach, config: IKConfig, active: torch.Te
             padded = torch.cat([q[:1], q, q[-1:]])
             posture = 0.5 * (padded[:-2] + padded[2:])
         if posture is not None:
+            target_posture = posture[rows] if posture.dim() == 2 else posture
             null_space = eye_dof - jac.mT @ jjt_inv_j
-            dq = dq + config.posture_gain * (null_space @ (posture - q).unsqueeze(-1)).squeeze(-1)
+            dq = dq + config.posture_gain * (null_space @ (target_posture - q_rows).unsqueeze(-1)).squeeze(-1)
         scale = (config.max_step_rad / dq.abs().amax(-1, keepdim=True).clamp_min(1e-12)).clamp(max=1.0)
-        q_new = torch.maximum(torch.minimum(q + dq * scale, arm.upper), arm.lower)
-        q = torch.where(active.unsqueeze(-1), q_new, q)
+        q = q.index_copy(0, rows, torch.maximum(torch.minimum(q_rows + dq * scale, arm.upper), arm.lower))
     return q, iterations
 
 

@@ -200,6 +200,7 @@ class DrawingScene:
         self.joints = self.robot.get_active_joints()
         for joint in self.joints:
             joint.set_drive_property(self.config.stiffness, self.config.damping, self.config.force_limit)
+            joint.set_friction(0.0)
         self.tip = self.robot.find_link_by_name(TIP_LINK)
         for link in self.robot.get_links():
             if link.name in fixed:
