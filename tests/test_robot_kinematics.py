@@ -1,4 +1,4 @@
-"""TEO's URDF, the whiteboard gridmap (Eq. 7) and the batched IK solver."""
+"""TEO's URDF and marker mount, the whiteboard gridmap (Eq. 7) and the batched IK solver."""
 
 from __future__ import annotations
 
@@ -13,39 +13,37 @@ import torch
 
 from torchrl_sketch import canvas as cv
 from torchrl_sketch.config import compose_config
-from torchrl_sketch.execute import make_gridmap, make_ik_config
+from torchrl_sketch.robot.arm import ArmSpec
 from torchrl_sketch.robot.gridmap import Gridmap, pen_path
-from torchrl_sketch.robot.kinematics import (
-    TCP_LINK,
-    TEO_URDF,
-    IKConfig,
-    TeoArm,
-    UnreachableWaypointsError,
-    solve_path,
-)
+from torchrl_sketch.robot.kinematics import Arm, IKConfig, UnreachableWaypointsError, solve_path
+from torchrl_sketch.robot.setup import build
+from torchrl_sketch.runs import REPO_ROOT
 
 torch.set_num_threads(1)
+TEO_URDF = REPO_ROOT / "robots" / "teo" / "teo.urdf"
+TCP_LINK = "RightArmTCP_link"
+TEO = ArmSpec.from_config(compose_config("execute", ["robot=kinematic"]).arm)
 SOFT_LIMITS_DEG = [(-98.1, 106.0), (-75.5, 22.4), (-80.1, 57.0), (-99.6, 98.4), (-80.4, 99.6), (-115.1, 44.7)]
 
 
 @pytest.fixture(scope="module")
-def arm() -> TeoArm:
-    return TeoArm()
+def arm() -> Arm:
+    return Arm(TEO)
 
 
 @pytest.fixture(scope="module")
-def robot_cfg():
-    return compose_config("execute", ["robot=kinematic"]).robot
+def setup():
+    return build(compose_config("execute", ["robot=kinematic"]))
 
 
 @pytest.fixture(scope="module")
-def gridmap(robot_cfg) -> Gridmap:
-    return make_gridmap(robot_cfg)
+def gridmap(setup) -> Gridmap:
+    return setup.gridmap
 
 
 @pytest.fixture(scope="module")
-def ik_config(robot_cfg) -> IKConfig:
-    return make_ik_config(robot_cfg)
+def ik_config(setup) -> IKConfig:
+    return setup.ik
 
 
 # ------------------------------------------------------------------------------------------ URDF
@@ -57,7 +55,7 @@ def ik_config(robot_cfg) -> IKConfig:
     ],
 )
 def test_tcp_forward_kinematics_matches_teo_check_values(q_deg, position):
-    tcp = TeoArm(end_link=TCP_LINK)
+    tcp = Arm(TEO, end_link=TCP_LINK)
     pose = tcp.forward(torch.tensor(q_deg, dtype=torch.float64).deg2rad())[0]
     assert torch.allclose(pose[:3, 3], torch.tensor(position, dtype=torch.float64), atol=1e-4)
     if not any(q_deg):
@@ -65,7 +63,7 @@ def test_tcp_forward_kinematics_matches_teo_check_values(q_deg, position):
 
 
 def test_marker_tip_is_ten_centimetres_along_tcp_z(arm):
-    tcp = TeoArm(end_link=TCP_LINK)
+    tcp = Arm(TEO, end_link=TCP_LINK)
     q = torch.tensor([[-45, -10, 20, -60, 30, -20]], dtype=torch.float64).deg2rad()
     tcp_pose, tip_pose = tcp.forward(q)[0], arm.forward(q)[0]
     assert torch.allclose(tip_pose[:3, 3], tcp_pose[:3, 3] + 0.10 * tcp_pose[:3, 2], atol=1e-9)
@@ -190,7 +188,8 @@ def test_execute_kinematic_writes_outputs(tmp_path):
     source = tmp_path / "waypoints.json"
     source.write_text(json.dumps(waypoints))
     metrics = run(compose_config("execute", ["robot=kinematic", f"waypoints={source}"]), tmp_path / "run")
-    for name in ("run_info.json", "waypoints.png", "executed_84.png", "executed_512.png", "strokes.svg", "end_effector_path.csv", "joint_trajectory.csv", "metrics.json"):
+    for name in ("run_info.json", "waypoints.png", "executed_84.png", "executed_512.png", "strokes.svg", "end_effector_path.csv",
+                 "joint_trajectory.csv", "trajectory.json", "board.json", "metrics.json"):
         assert (tmp_path / "run" / name).is_file(), name
     assert metrics["similarity_to_commanded"] == pytest.approx(1.0)
     assert metrics["ik_max_error_m"] < 1e-3

@@ -1,10 +1,10 @@
 """IK for a whole sketch: batched solver vs pytorch-kinematics' PseudoInverseIK one waypoint at a time.
 
-``python -m torchrl_sketch.bench ik [--json FILE] [--category flower] [--index 0] [--waypoints 150]``
+``python -m torchrl_sketch.bench ik [--json FILE] [--arm teo] [--category flower] [--index 0] [--waypoints 150]``
 
 A real Quick, Draw! drawing is traced (``canvas.fit_to_canvas`` + ``canvas.trace_waypoints``), turned
 into the marker's path (``gridmap.pen_path``: pen lifts and touch-downs in place), mapped onto the
-default whiteboard and cut or padded (last point repeated) to ``--waypoints`` targets. The batched
+arm's whiteboard and cut or padded (last point repeated) to ``--waypoints`` targets. The batched
 solver (:func:`solve_path`, seed included) solves them all at once; the baseline runs
 ``pk.PseudoInverseIK`` with its default settings on each target in turn, warm-started from the previous
 solution, with the marker held exactly perpendicular to the board (a fixed goal orientation).
@@ -21,30 +21,31 @@ import torch
 
 from torchrl_sketch import canvas as cv
 from torchrl_sketch.robot.gridmap import pen_path
-from torchrl_sketch.robot.kinematics import TeoArm, solve_path
+from torchrl_sketch.robot.kinematics import solve_path
 
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m torchrl_sketch.bench ik", description=__doc__)
     p.add_argument("--category", default="flower", help="Quick, Draw! category of the drawing")
     p.add_argument("--index", type=int, default=0, help="drawing index in the category file")
+    p.add_argument("--arm", default="teo", help="the arm of conf/arm/")
     p.add_argument("--waypoints", type=int, default=150, help="number of marker targets solved")
     p.add_argument("--threads", type=int, default=1, help="torch.set_num_threads")
     p.add_argument("--repeats", type=int, default=3, help="batched timing: best of this many runs")
     return p
 
 
-def _sketch_targets(category: str, index: int, count: int):
+def _sketch_targets(arm: str, category: str, index: int, count: int):
     from torchrl_sketch.config import compose_config
     from torchrl_sketch.data import load_category
-    from torchrl_sketch.execute import make_gridmap, make_ik_config
+    from torchrl_sketch.robot.setup import build
 
-    cfg = compose_config("execute", ["robot=kinematic"])
+    cfg = compose_config("execute", ["robot=kinematic", f"arm={arm}"])
     drawing = load_category(cfg.data.root, category, limit=index + 1)[index]
     path = pen_path(cv.trace_waypoints(cv.fit_to_canvas(drawing.strokes)))
     path = np.concatenate([path[:count], np.repeat(path[-1:], max(0, count - len(path)), axis=0)])
-    gridmap = make_gridmap(cfg.robot)
-    return gridmap, gridmap.targets(path), make_ik_config(cfg.robot), f"{category} #{index} ({drawing.key_id})"
+    setup = build(cfg)
+    return setup, setup.gridmap.targets(path), f"{category} #{index} ({drawing.key_id})"
 
 
 def _perpendicular_rotation(rotation: torch.Tensor, approach: torch.Tensor) -> torch.Tensor:
@@ -57,8 +58,8 @@ def _perpendicular_rotation(rotation: torch.Tensor, approach: torch.Tensor) -> t
 
 def run(args) -> dict:
     torch.set_num_threads(args.threads)
-    arm = TeoArm()
-    gridmap, targets, ik_config, label = _sketch_targets(args.category, args.index, args.waypoints)
+    setup, targets, label = _sketch_targets(args.arm, args.category, args.index, args.waypoints)
+    arm, gridmap, ik_config = setup.arm, setup.gridmap, setup.ik
     targets_t = torch.as_tensor(targets)
     approach = torch.as_tensor(gridmap.approach)
 
@@ -88,6 +89,7 @@ def run(args) -> dict:
 
     figures = {
         "ik": {
+            "arm": arm.name,
             "sketch": label,
             "waypoints": len(targets_t),
             "batched_s": batched_s,
@@ -104,7 +106,7 @@ def run(args) -> dict:
         }
     }
     f = figures["ik"]
-    print(f"IK on {label}: {f['waypoints']} marker targets")
+    print(f"IK ({arm.name}) on {label}: {f['waypoints']} marker targets")
     print(f"  batched     {f['batched_s'] * 1e3:8.1f} ms  max error {f['max_err_m'] * 1e3:.3f} mm  "
           f"within 1 mm {f['within_1mm']}/{f['waypoints']}  max joint step {f['max_joint_step_deg']:.2f} deg  max tilt {f['max_tilt_deg']:.1f} deg")
     print(f"  sequential  {f['sequential_s'] * 1e3:8.1f} ms  max error {f['sequential_max_err_m'] * 1e3:.3f} mm  "
