@@ -37,9 +37,10 @@ batching:
   max_pending: 128        # requests waiting for the agent; beyond, 503
 
 # Robot jobs (POST /api/execute): one at a time, each in its own process, running
-# torchrl_sketch.execute.run on the agent's waypoints with conf/execute.yaml, robot=<robot> and overrides.
+# torchrl_sketch.execute.run on the agent's waypoints with conf/execute.yaml, robot=<robot>, arm=<arm> and overrides.
 jobs:
   robot: sapien           # conf/robot/<robot>.yaml: sapien (simulated; video where a Vulkan device exists) | kinematic (IK only)
+  arm: teo                # conf/arm/<arm>.yaml: teo | panda | xarm_lite6
   overrides: []           # more overrides of conf/execute.yaml, e.g. 'jobs.overrides=["robot.sim.camera_fps=5"]'
   max_jobs: 4             # jobs queued or running; beyond, 429
   timeout_s: 600          # a job running longer is stopped and reported failed

@@ -43,7 +43,7 @@ def test_sapien_run_without_a_vulkan_device_simulates_and_says_it_skipped_render
     assert "install-cpu-vulkan" in metrics["render_note"]
     assert "camera rendering skipped" in result.stdout  # the log says so
     assert metrics["similarity_to_commanded"] >= 0.9 and metrics["collisions"] == 0
-    for name in ("executed_84.png", "execution.npz", "joint_trajectory.csv", "run_info.json"):
+    for name in ("executed_84.png", "execution.npz", "joint_trajectory.csv", "trajectory.json", "board.json", "run_info.json"):
         assert (run_dir / name).is_file(), name
     assert not list(run_dir.glob("*.mp4")) and not list(run_dir.glob("*.gif"))
 
@@ -54,7 +54,7 @@ def test_render_on_without_a_vulkan_device_fails_before_any_work(tmp_path):
     assert result.returncode != 0
     assert "robot.sim.render=on" in result.stderr and "install-cpu-vulkan" in result.stderr
     assert "lavapipe" in result.stderr
-    assert "IK:" not in result.stdout and not (tmp_path / "run" / "metrics.json").exists()
+    assert "IK (" not in result.stdout and not (tmp_path / "run" / "metrics.json").exists()
 
 
 # ------------------------------------------------------------------------------------ bare clone
@@ -208,10 +208,10 @@ def test_bad_robot_overrides_fail_at_composition_naming_key_value_and_what_is_al
         compose_config("execute", ["robot.ik.on_unreachable=ignore"])
     assert "raise, warn" in str(error.value.__cause__)
     with pytest.raises(ConfigError) as error:
-        compose_config("execute", ["robot.gridmap.cell_size=-0.003", "robot.board.up=[-1,0,0]", "max_moves=0"])
+        compose_config("execute", ["robot.gridmap.cell_size=-0.003", "arm.board.up=[-1,0,0]", "max_moves=0"])
     message = str(error.value)
     assert "robot.gridmap.cell_size=-0.003: expected a number > 0" in message
-    assert "robot.board.up=[-1.0, 0.0, 0.0] is parallel to robot.board.normal" in message
+    assert "arm.board.up=[-1.0, 0.0, 0.0] is parallel to arm.board.normal" in message
     assert "max_moves=0: expected a number > 0" in message
 
 

@@ -80,8 +80,9 @@ def test_a_bad_serve_override_fails_when_the_config_is_composed():
         compose_config("serve", ["port=abc"])
     assert "port" in str(error.value.__cause__) and "abc" in str(error.value.__cause__)
     with pytest.raises(ConfigError) as error:
-        compose_config("serve", ["port=70000", "jobs.robot=arm", "limits.max_points=0", "batching.max_wait_ms=-1"])
+        compose_config("serve", ["port=70000", "jobs.robot=arm", "jobs.arm=ur5", "limits.max_points=0", "batching.max_wait_ms=-1"])
     for line in ("port=70000: expected a TCP port in [0, 65535]", "jobs.robot='arm': expected one of the robot configs in conf/robot: kinematic, sapien",
+                 "jobs.arm='ur5': expected one of the arm configs in conf/arm: panda, teo, xarm_lite6",
                  "limits.max_points=0: expected a number > 0", "batching.max_wait_ms=-1.0: expected a number >= 0"):
         assert line in str(error.value)
 
@@ -211,8 +212,9 @@ def test_robot_job_runs_execute_on_the_agents_waypoints_and_serves_only_its_file
     assert job["status"] == "done" and job["progress"] == 1.0 and job["error"] is None, job
     assert job["metrics"]["robot"] == "kinematic" and job["metrics"]["similarity_to_commanded"] > 0.9
     files = {key: server.client.get(url) for key, url in job["downloads"].items()}
-    assert set(files) == {"svg", "end_effector_csv", "waypoints_json"}
+    assert set(files) == {"svg", "end_effector_csv", "waypoints_json", "trajectory_json"}
     assert files["waypoints_json"].json()["waypoints"] == redrawn["waypoints"]
+    assert files["trajectory_json"].json()["joint_names"][0] == "FrontalRightShoulder"
     assert files["svg"].text.startswith("<svg") and "<polyline" in files["svg"].text
     assert files["end_effector_csv"].text.startswith("index,canvas_x,canvas_y,on_board")
     assert server.client.get(job["executed_image"]).content[:4] == b"\x89PNG"
@@ -221,6 +223,15 @@ def test_robot_job_runs_execute_on_the_agents_waypoints_and_serves_only_its_file
     for name in ("..%2F..%2Fserve.yaml", "%2Fetc%2Fpasswd", "frames", "nothing.txt"):
         refused = server.client.get(f"/api/jobs/{job['job']}/files/{name}")
         assert refused.status_code == 404 and "error" in refused.json()
+
+
+def test_robot_jobs_run_on_the_arm_the_server_was_started_with(tmp_path_factory):
+    app, running = serve(tmp_path_factory, "jobs.arm=xarm_lite6")
+    with running as url, httpx.Client(base_url=url, timeout=120) as client:
+        assert client.get("/api/info").json()["arm"] == "xarm_lite6"
+        job = wait_for_job(client, client.post("/api/execute", json=LINE).json()["job"])
+        assert job["status"] == "done", job
+        assert job["metrics"]["arm"] == "xarm_lite6" and job["metrics"]["similarity_to_commanded"] > 0.9
 
 
 def test_a_full_robot_queue_answers_429(server):
@@ -246,7 +257,7 @@ def test_failing_and_crashing_jobs_are_reported_and_the_server_keeps_serving(tmp
         assert crashed["status"] == "failed" and "the robot process ended unexpectedly (exit code -9)" in crashed["error"]
         assert client.post("/api/redraw", json=LINE).status_code == 200
 
-    app, running = serve(tmp_path_factory, 'jobs.overrides=["robot.board.centre=[3.0,-0.4,0.2]"]')
+    app, running = serve(tmp_path_factory, 'jobs.overrides=["arm.board.centre=[3.0,-0.4,0.2]"]')
     with running as url, httpx.Client(base_url=url, timeout=120) as client:
         failed = wait_for_job(client, client.post("/api/execute", json=LINE).json()["job"])
         assert failed["status"] == "failed" and "UnreachableWaypointsError" in failed["error"] and "unreachable by TEO's right arm" in failed["error"]

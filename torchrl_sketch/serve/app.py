@@ -54,12 +54,12 @@ class ApiError(Exception):
 
 
 def execute_config(jobs: DictConfig) -> DictConfig:
-    """The ``conf/execute.yaml`` robot jobs run with: ``robot=<jobs.robot>`` plus ``jobs.overrides``.
+    """The ``conf/execute.yaml`` robot jobs run with: ``robot=<jobs.robot> arm=<jobs.arm>`` plus ``jobs.overrides``.
 
     Composed with the running Hydra app's search path under ``python -m torchrl_sketch.serve``, else
     from ``conf/`` (tests, notebooks).
     """
-    overrides = [f"robot={jobs.robot}", *jobs.overrides]
+    overrides = [f"robot={jobs.robot}", f"arm={jobs.arm}", *jobs.overrides]
     if GlobalHydra.instance().is_initialized():
         return validate(compose(config_name="execute", overrides=overrides))
     return compose_config("execute", overrides)
@@ -89,7 +89,8 @@ def create_app(cfg: DictConfig, run_dir: Path) -> FastAPI:
         jobs.start()
         warm_up = DrawingRequest.model_validate({"drawing": [[[0, 10, 20], [0, 15, 0]]]}, context={"limits": limits}).to_drawing()
         redraws.run_now([warm_up])  # first-call costs (allocations, kernels) before the first person
-        log.info("ready: %d categories, %d moves per redraw, robot jobs with robot=%s", len(sketcher.categories), sketcher.max_moves, cfg.jobs.robot)
+        log.info("ready: %d categories, %d moves per redraw, robot jobs with robot=%s arm=%s", len(sketcher.categories), sketcher.max_moves,
+                 cfg.jobs.robot, cfg.jobs.arm)
         yield
         jobs.stop()
         await redraws.stop()
@@ -148,6 +149,7 @@ def create_app(cfg: DictConfig, run_dir: Path) -> FastAPI:
             "max_moves": sketcher.max_moves,
             "limits": {name: getattr(limits, name) for name in ("max_body_bytes", "max_strokes", "max_points", "max_abs_coordinate")},
             "robot": cfg.jobs.robot,
+            "arm": cfg.jobs.arm,
         }
 
     @app.post("/api/classify")

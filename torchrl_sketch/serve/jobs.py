@@ -1,4 +1,4 @@
-"""Robot jobs: TEO executes the agent's waypoints in the background, one job at a time.
+"""Robot jobs: the arm (``jobs.arm``, TEO by default) executes the agent's waypoints in the background, one job at a time.
 
 Each job is one call of :func:`torchrl_sketch.execute.run` (IK, then SAPIEN or kinematics, then the
 outputs: video, SVG, end-effector CSV, waypoints JSON...) in a process of its own, started from a
@@ -40,7 +40,8 @@ STAGE_PROGRESS = {
 }
 """Where the progress bar stands when :func:`torchrl_sketch.execute.run` reports each stage."""
 
-DOWNLOADS = {"svg": "strokes.svg", "end_effector_csv": "end_effector_path.csv", "waypoints_json": "waypoints.json"}
+DOWNLOADS = {"svg": "strokes.svg", "end_effector_csv": "end_effector_path.csv", "waypoints_json": "waypoints.json",
+             "trajectory_json": "trajectory.json"}
 """The outputs of ``execute.run`` the page offers for download, by the name it shows."""
 
 
