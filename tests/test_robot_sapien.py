@@ -17,7 +17,7 @@ from torchrl_sketch.execute import commanded_canvas
 from torchrl_sketch.robot.scene import DrawingScene, render_device_available
 from torchrl_sketch.robot.setup import build
 from torchrl_sketch.robot.tracking import execution_metrics
-from torchrl_sketch.robot.trajectory import rest_to_rest, time_from_start
+from torchrl_sketch.robot.trajectory import JointTrajectory, rest_to_rest, time_from_start
 
 torch.set_num_threads(1)
 
@@ -67,6 +67,8 @@ def test_trajectory_keeps_every_joint_within_its_speed_and_acceleration_limits(t
     assert stamps[0] == 0.0 and np.all(np.diff(stamps) >= 0) and stamps[-1] == pytest.approx(trajectory.duration, abs=1e-9)
     assert all(len(point["positions"]) == len(point["velocities"]) == 6 for point in message["points"])
     assert all(0 <= point["time_from_start"]["nanosec"] < 1_000_000_000 for point in message["points"])
+    replayed = JointTrajectory.from_ros(message)
+    assert np.allclose(replayed.sample(times)[0], positions, atol=1e-7)
 
 
 def test_simulated_execution_follows_the_trajectorys_timing():

@@ -635,6 +635,7 @@ class GridmapConfig:
     cell_size: float = MISSING
     pen_lift: float = MISSING
     retreat: float = MISSING
+    max_segment: float = MISSING
 
 
 @dataclass
@@ -715,7 +716,7 @@ ConfigStore.instance().store(group="board", name="schema", node=BoardConfig)
 ConfigStore.instance().store(name="execute_schema", node=ExecuteRoot)
 
 ROBOT_POSITIVE = (
-    "max_moves", "board.thickness", "robot.gridmap.cell_size", "robot.gridmap.pen_lift",
+    "max_moves", "board.thickness", "robot.gridmap.cell_size", "robot.gridmap.pen_lift", "robot.gridmap.max_segment",
     "robot.ik.max_tilt_deg", "robot.ik.position_tolerance", "robot.ik.iterations",
     "robot.ik.damping", "robot.ik.max_step_rad", "robot.ik.tilt_weight", "robot.ik.seed_restarts",
     "robot.ink_threshold", "robot.image_size", "robot.sim.timestep", "robot.sim.stiffness", "robot.sim.force_limit",

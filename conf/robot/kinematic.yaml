@@ -13,6 +13,7 @@ gridmap:
   cell_size: 0.003   # l1, metres per canvas pixel: the 84 px canvas spans 0.252 m
   pen_lift: 0.02     # l2, marker lifted this far off the surface for pen-up moves
   retreat: 0.10      # m: after the last stroke the marker lifts and backs off this far in front of the board centre
+  max_segment: 0.016 # m: longer moves are split, so the joint path between IK solutions stays on the line (5 px: 15 mm)
 
 ik:
   max_tilt_deg: 20.0        # marker axis within this cone around the board normal (free inside)

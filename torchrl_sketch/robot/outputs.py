@@ -45,7 +45,7 @@ def write_end_effector_csv(path: Path, pen_states: np.ndarray, targets: np.ndarr
     _, height = gridmap.to_canvas(reached)
     rows = np.column_stack([np.arange(len(targets)), pen_states, targets, reached, height])
     header = "index,canvas_x,canvas_y,on_board,target_x,target_y,target_z,tip_x,tip_y,tip_z,tip_height"
-    np.savetxt(path, rows, delimiter=",", header=header, comments="", fmt=["%d", "%d", "%d", "%d"] + ["%.6f"] * 7)
+    np.savetxt(path, rows, delimiter=",", header=header, comments="", fmt=["%d", "%.3f", "%.3f", "%d"] + ["%.6f"] * 7)
 
 
 def write_joint_csv(path: Path, q: np.ndarray, joint_names: list[str]) -> None:

@@ -66,6 +66,7 @@ class RobotSetup:
     gridmap: Gridmap
     ik: IKConfig
     retreat: float
+    max_segment: float
     draw_speed: float
     travel_speed: float
     ink_threshold: float
@@ -88,15 +89,20 @@ class RobotSetup:
         After the last waypoint the marker lifts in place, then backs off to ``retreat`` metres in
         front of the board centre (``robot.gridmap.retreat``), leaving the finished drawing in view:
         in front of the centre rather than of the last point, which may lie on the edge of the reach.
+        Moves longer than ``robot.gridmap.max_segment`` are split, so that the straight joint-space
+        path between two solutions stays on the straight line between their targets.
         """
         states = pen_path(waypoints)
         if states[-1, 2]:
             states = np.vstack([states, [states[-1, 0], states[-1, 1], 0]])
         targets = self.gridmap.targets(states)
+        states, targets = subdivide(states.astype(np.float64), targets, self.max_segment)
         drawn = len(targets)
         if self.retreat > 0:
-            states = np.vstack([states, states[-1:]])
-            targets = np.vstack([targets, np.asarray(self.gridmap.board.centre) + self.retreat * self.gridmap.board.axes()[2]])
+            retreat = np.asarray(self.gridmap.board.centre) + self.retreat * self.gridmap.board.axes()[2]
+            extra_states, extra_targets = subdivide(np.vstack([states[-1:], states[-1:]]), np.vstack([targets[-1:], retreat]),
+                                                    self.max_segment)
+            states, targets = np.vstack([states, extra_states[1:]]), np.vstack([targets, extra_targets[1:]])
         start = time.perf_counter()
         ik = solve_path(self.arm, torch.as_tensor(targets), torch.as_tensor(self.gridmap.approach), self.ik)
         ik_seconds = time.perf_counter() - start
@@ -111,6 +117,24 @@ class RobotSetup:
         length = np.linalg.norm(np.diff(np.asarray(targets, np.float64), axis=0), axis=1)
         min_durations = length / np.where(drawing, self.draw_speed, self.travel_speed)
         return rest_to_rest(q, self.spec.max_speed, self.spec.max_acceleration, min_durations, tuple(self.arm.joint_names))
+
+
+def subdivide(states: np.ndarray, targets: np.ndarray, max_segment: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points inserted evenly into every segment of ``targets`` longer than ``max_segment`` (and into ``states``).
+
+    An inserted point is on the board (``states[:, 2]``) only when both ends of its segment are.
+    """
+    lengths = np.linalg.norm(np.diff(targets, axis=0), axis=1)
+    pieces = np.maximum(1, np.ceil(lengths / max_segment - 1e-9).astype(int))
+    out_states, out_targets = [states[:1]], [targets[:1]]
+    for k, count in enumerate(pieces):
+        fraction = (np.arange(1, count + 1) / count)[:, None]
+        out_targets.append(targets[k] + fraction * (targets[k + 1] - targets[k]))
+        inserted = states[k] + fraction * (states[k + 1] - states[k])
+        inserted[:-1, 2] = min(states[k, 2], states[k + 1, 2])
+        inserted[-1] = states[k + 1]
+        out_states.append(inserted)
+    return np.concatenate(out_states), np.concatenate(out_targets)
 
 
 def whiteboard(values: dict) -> Whiteboard:
@@ -152,6 +176,7 @@ def build(cfg: DictConfig, canvas_size: int = cv.CANVAS_SIZE) -> RobotSetup:
                      size=list(gridmap.board.size), thickness=gridmap.board.thickness)
     return RobotSetup(
         backend=robot.name, arm=arm, gridmap=gridmap, ik=ik, retreat=robot.gridmap.retreat,
+        max_segment=robot.gridmap.max_segment,
         draw_speed=robot.trajectory.draw_speed, travel_speed=robot.trajectory.travel_speed,
         ink_threshold=robot.ink_threshold, image_size=robot.image_size, sim=sim, board=placement,
     )

@@ -76,6 +76,23 @@ class JointTrajectory:
     def write_json(self, path: str | Path) -> None:
         Path(path).write_text(json.dumps(self.to_ros()))
 
+    @classmethod
+    def from_ros(cls, message: dict) -> "JointTrajectory":
+        """The trajectory of a :meth:`to_ros` message (a ``trajectory.json``), to sample or replay.
+
+        Between two points the acceleration is the change of velocity over the interval, which
+        makes the curve the same piecewise-quadratic one; path segments are not recorded there
+        (every interval is numbered as its own).
+        """
+        points = message["points"]
+        times = np.asarray([time_from_start(point) for point in points])
+        positions = np.asarray([point["positions"] for point in points], np.float64)
+        velocities = np.asarray([point["velocities"] for point in points], np.float64)
+        steps = np.diff(times)[:, None]
+        accelerations = np.where(steps > 0, np.diff(velocities, axis=0) / np.where(steps > 0, steps, 1.0), 0.0)
+        return cls(tuple(message["joint_names"]), len(points), times, positions, velocities, accelerations,
+                   np.arange(len(points) - 1))
+
 
 def time_from_start(point: dict) -> float:
     """Seconds of a ROS ``time_from_start`` ``{sec, nanosec}``."""
