@@ -190,12 +190,13 @@ def test_execute_draws_the_users_png_with_the_agent_and_the_svg_with_the_expert(
 
 # ---------------------------------------------------------------------------------- bad settings
 def test_execute_config_composes_and_the_robot_classes_take_their_values_from_it():
+    from torchrl_sketch.robot.arm import ArmSpec, MarkerMount
     from torchrl_sketch.robot.gridmap import Gridmap, Whiteboard
     from torchrl_sketch.robot.kinematics import IKConfig
     from torchrl_sketch.robot.scene import SimConfig
 
     compose_config("execute")
-    for cls in (Whiteboard, Gridmap, IKConfig, SimConfig):  # no defaults that could disagree with conf/robot
+    for cls in (Whiteboard, Gridmap, IKConfig, SimConfig, ArmSpec, MarkerMount):  # no defaults that could disagree with conf/
         with pytest.raises(TypeError):
             cls()
 

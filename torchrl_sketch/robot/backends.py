@@ -78,12 +78,16 @@ def plan_and_record(setup: RobotSetup, waypoints: np.ndarray, out_dir: Path) -> 
 
 
 def kinematic(setup: RobotSetup, waypoints: np.ndarray, out_dir: Path, progress: Callable[[str], None]) -> BackendResult:
-    """IK and timing only: the executed sketch is where forward kinematics of the IK solution puts the tip."""
+    """IK and timing only: the executed sketch is where forward kinematics of the IK solution puts the tip.
+
+    The tip is taken at the path's own points (one per move), not at those split into long moves,
+    so that a move is inked as the canvas draws it.
+    """
     from torchrl_sketch.robot.scene import rasterize_ink, rasterize_ink_image
 
     plan, metrics = plan_and_record(setup, waypoints, out_dir)
     progress("kinematics")
-    ink = kinematic_ink(plan.reached, setup.gridmap, setup.ink_threshold)
+    ink = kinematic_ink(plan.reached[~plan.split], setup.gridmap, setup.ink_threshold)
     size = setup.gridmap.canvas_size
     return BackendResult(rasterize_ink(ink, size, tolerance=0.0), rasterize_ink_image(ink, size, setup.image_size), metrics)
 

@@ -32,13 +32,15 @@ class Plan:
     """A sketch made ready for the arm.
 
     ``states`` rows ``(x, y, on_board)`` of the marker path, ``targets`` ``[N, 3]`` its tip targets
-    (the last one the retreat in front of the board when ``robot.gridmap.retreat`` > 0), ``ik`` the
-    joint solution, ``reached`` the tips it reaches (forward kinematics), ``drawn`` the number of
-    points before the retreat, ``trajectory`` the timed joint path, ``ik_seconds`` the solver's time.
+    (the last one the retreat in front of the board when ``robot.gridmap.retreat`` > 0), ``split``
+    which of them were inserted into long moves, ``ik`` the joint solution, ``reached`` the tips it
+    reaches (forward kinematics), ``drawn`` the number of points before the retreat, ``trajectory``
+    the timed joint path, ``ik_seconds`` the solver's time.
     """
 
     states: np.ndarray
     targets: np.ndarray
+    split: np.ndarray
     ik: IKResult
     reached: np.ndarray
     drawn: int
@@ -96,19 +98,18 @@ class RobotSetup:
         if states[-1, 2]:
             states = np.vstack([states, [states[-1, 0], states[-1, 1], 0]])
         targets = self.gridmap.targets(states)
-        states, targets = subdivide(states.astype(np.float64), targets, self.max_segment)
+        states, targets, split = subdivide(states.astype(np.float64), targets, self.max_segment)
         drawn = len(targets)
         if self.retreat > 0:
             retreat = np.asarray(self.gridmap.board.centre) + self.retreat * self.gridmap.board.axes()[2]
-            extra_states, extra_targets = subdivide(np.vstack([states[-1:], states[-1:]]), np.vstack([targets[-1:], retreat]),
-                                                    self.max_segment)
-            states, targets = np.vstack([states, extra_states[1:]]), np.vstack([targets, extra_targets[1:]])
+            extra = subdivide(np.vstack([states[-1:], states[-1:]]), np.vstack([targets[-1:], retreat]), self.max_segment)
+            states, targets, split = (np.concatenate([a, b[1:]]) for a, b in zip((states, targets, split), extra))
         start = time.perf_counter()
         ik = solve_path(self.arm, torch.as_tensor(targets), torch.as_tensor(self.gridmap.approach), self.ik)
         ik_seconds = time.perf_counter() - start
         reached = self.arm.forward(ik.q)[:, :3, 3].detach().numpy()
         trajectory = self.time(ik.q.detach().numpy(), targets)
-        return Plan(states, targets, ik, reached, drawn, trajectory, ik_seconds)
+        return Plan(states, targets, split, ik, reached, drawn, trajectory, ik_seconds)
 
     def time(self, q: np.ndarray, targets: np.ndarray) -> JointTrajectory:
         """The joint path ``q`` through ``targets`` timed within the arm's limits and the tip speed caps."""
@@ -119,14 +120,15 @@ class RobotSetup:
         return rest_to_rest(q, self.spec.max_speed, self.spec.max_acceleration, min_durations, tuple(self.arm.joint_names))
 
 
-def subdivide(states: np.ndarray, targets: np.ndarray, max_segment: float) -> tuple[np.ndarray, np.ndarray]:
+def subdivide(states: np.ndarray, targets: np.ndarray, max_segment: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Points inserted evenly into every segment of ``targets`` longer than ``max_segment`` (and into ``states``).
 
-    An inserted point is on the board (``states[:, 2]``) only when both ends of its segment are.
+    An inserted point is on the board (``states[:, 2]``) only when both ends of its segment are;
+    the third array marks the inserted points.
     """
     lengths = np.linalg.norm(np.diff(targets, axis=0), axis=1)
     pieces = np.maximum(1, np.ceil(lengths / max_segment - 1e-9).astype(int))
-    out_states, out_targets = [states[:1]], [targets[:1]]
+    out_states, out_targets, inserted_mask = [states[:1]], [targets[:1]], [np.zeros(1, bool)]
     for k, count in enumerate(pieces):
         fraction = (np.arange(1, count + 1) / count)[:, None]
         out_targets.append(targets[k] + fraction * (targets[k + 1] - targets[k]))
@@ -134,7 +136,8 @@ def subdivide(states: np.ndarray, targets: np.ndarray, max_segment: float) -> tu
         inserted[:-1, 2] = min(states[k, 2], states[k + 1, 2])
         inserted[-1] = states[k + 1]
         out_states.append(inserted)
-    return np.concatenate(out_states), np.concatenate(out_targets)
+        inserted_mask.append(np.arange(1, count + 1) < count)
+    return np.concatenate(out_states), np.concatenate(out_targets), np.concatenate(inserted_mask)
 
 
 def whiteboard(values: dict) -> Whiteboard:
