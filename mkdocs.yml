@@ -79,7 +79,7 @@ nav:
   - Evaluation: evaluation.md
   - Robot execution: robot.md
   # >>> Pages still to come go here, each uncommented when its file exists in docs/:
-  # - Other arms: arms.md
+  - Other arms: arms.md
   - Pen plotters: plotter.md
   - The 345-category classifier: classifier.md
   # <<<
