@@ -250,6 +250,19 @@ def test_robot_jobs_run_on_the_arm_the_server_was_started_with(tmp_path_factory)
         assert job["metrics"]["arm"] == "xarm_lite6" and job["metrics"]["similarity_to_commanded"] > 0.9
 
 
+def test_each_robot_job_may_choose_its_arm_and_backend(server):
+    """The page's arm and execution choices: one server runs a Panda job and a plotter job side by side."""
+    info = server.client.get("/api/info").json()
+    assert info["arms"] == ["panda", "teo", "xarm_lite6"] and info["robots"] == ["kinematic", "plotter", "sapien"]
+    panda = server.client.post("/api/execute", json={**LINE, "arm": "panda"})
+    plot = server.client.post("/api/execute", json={**LINE, "robot": "plotter"})
+    panda, plot = (wait_for_job(server.client, response.json()["job"]) for response in (panda, plot))
+    assert panda["status"] == "done" and panda["metrics"]["arm"] == "panda" and panda["metrics"]["robot"] == "kinematic"
+    assert plot["status"] == "done" and plot["metrics"]["robot"] == "plotter" and "plot_gcode" in plot["downloads"]
+    refused = server.client.post("/api/execute", json={**LINE, "arm": "ur5"})
+    assert refused.status_code == 422 and refused.json()["error"] == "arm='ur5': expected one of panda, teo, xarm_lite6"
+
+
 def test_a_full_robot_queue_answers_429(server):
     with ThreadPoolExecutor(3) as pool:
         responses = list(pool.map(lambda _: server.client.post("/api/execute", json=LINE), range(3)))

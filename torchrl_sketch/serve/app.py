@@ -34,10 +34,10 @@ from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig
 from starlette.exceptions import HTTPException
 
-from torchrl_sketch.config import compose_config, validate
+from torchrl_sketch.config import compose_config, group_options, validate
 from torchrl_sketch.execute import resolve_path
 from torchrl_sketch.serve.jobs import QueueFull, RobotJobs
-from torchrl_sketch.serve.schema import DrawingLimits, DrawingRequest, ValidationError, describe_errors
+from torchrl_sketch.serve.schema import DrawingLimits, DrawingRequest, ExecuteRequest, ValidationError, describe_errors
 from torchrl_sketch.serve.sketcher import BatchWorker, Busy, Redraw, Sketcher, png_base64
 
 log = logging.getLogger(__name__)
@@ -53,13 +53,13 @@ class ApiError(Exception):
         self.status, self.message = status, message
 
 
-def execute_config(jobs: DictConfig) -> DictConfig:
+def execute_config(jobs: DictConfig, robot: str | None = None, arm: str | None = None) -> DictConfig:
     """The ``conf/execute.yaml`` robot jobs run with: ``robot=<jobs.robot> arm=<jobs.arm>`` plus ``jobs.overrides``.
 
     Composed with the running Hydra app's search path under ``python -m torchrl_sketch.serve``, else
     from ``conf/`` (tests, notebooks).
     """
-    overrides = [f"robot={jobs.robot}", f"arm={jobs.arm}", *jobs.overrides]
+    overrides = [f"robot={robot or jobs.robot}", f"arm={arm or jobs.arm}", *jobs.overrides]
     if GlobalHydra.instance().is_initialized():
         return validate(compose(config_name="execute", overrides=overrides))
     return compose_config("execute", overrides)
@@ -112,7 +112,7 @@ def create_app(cfg: DictConfig, run_dir: Path) -> FastAPI:
         log.exception("%s %s", request.method, request.url.path)
         return JSONResponse({"error": f"internal error: {type(error).__name__}: {error}"}, status_code=500)
 
-    async def read_drawing(request: Request) -> DrawingRequest:
+    async def read_drawing(request: Request, model: type[DrawingRequest] = DrawingRequest) -> DrawingRequest:
         """The request's drawing, validated; the body is read only up to ``limits.max_body_bytes``."""
         declared = request.headers.get("content-length", "")
         too_large = ApiError(413, f"the request body is larger than {limits.max_body_bytes} bytes (limits.max_body_bytes)")
@@ -124,7 +124,7 @@ def create_app(cfg: DictConfig, run_dir: Path) -> FastAPI:
             if len(body) > limits.max_body_bytes:
                 raise too_large
         try:
-            return DrawingRequest.model_validate_json(bytes(body), context={"limits": limits})
+            return model.model_validate_json(bytes(body), context={"limits": limits})
         except ValidationError as error:
             malformed, message = describe_errors(error)
             raise ApiError(400 if malformed else 422, message) from None
@@ -150,6 +150,8 @@ def create_app(cfg: DictConfig, run_dir: Path) -> FastAPI:
             "limits": {name: getattr(limits, name) for name in ("max_body_bytes", "max_strokes", "max_points", "max_abs_coordinate")},
             "robot": cfg.jobs.robot,
             "arm": cfg.jobs.arm,
+            "robots": robots,
+            "arms": arms,
         }
 
     @app.post("/api/classify")
@@ -172,12 +174,27 @@ def create_app(cfg: DictConfig, run_dir: Path) -> FastAPI:
             "reference_png": png_base64(redrawn.reference),
         }
 
+    robots, arms = group_options("robot"), group_options("arm")
+    job_configs: dict[tuple[str, str], DictConfig] = {(cfg.jobs.robot, cfg.jobs.arm): jobs.execute_config}
+
+    def job_config(request: ExecuteRequest) -> DictConfig:
+        """The execute config of a request's ``robot`` (backend) and ``arm``, each defaulting to the server's."""
+        robot, arm = request.robot or cfg.jobs.robot, request.arm or cfg.jobs.arm
+        for key, value, allowed in (("robot", robot, robots), ("arm", arm, arms)):
+            if value not in allowed:
+                raise ApiError(422, f"{key}={value!r}: expected one of {', '.join(allowed)}")
+        if (robot, arm) not in job_configs:
+            job_configs[robot, arm] = execute_config(cfg.jobs, robot, arm)
+        return job_configs[robot, arm]
+
     @app.post("/api/execute", status_code=202)
     async def execute(request: Request) -> dict[str, Any]:
-        body = await read_drawing(request)
+        body = await read_drawing(request, ExecuteRequest)
+        config = job_config(body)
         redrawn: Redraw = await run(redraws, body.to_drawing())
         try:
-            job = jobs.submit(redrawn.waypoints, sketcher.canvas_size, [[list(xs), list(ys)] for xs, ys in body.drawing])
+            job = jobs.submit(redrawn.waypoints, sketcher.canvas_size, [[list(xs), list(ys)] for xs, ys in body.drawing],
+                              config)
         except QueueFull as error:
             raise ApiError(429, str(error)) from None
         return {"job": job.id, "status_url": f"/api/jobs/{job.id}"}

@@ -79,6 +79,8 @@ class Job:
     metrics: dict[str, Any] | None = None
     files: dict[str, Path] = field(default_factory=dict)
     """Finished outputs by file name: the only files the server hands out."""
+    config: DictConfig | None = None
+    """The composed ``conf/execute.yaml`` of this job (its backend and arm); ``None``: the server's."""
     pid: int | None = None
     submitted: float = field(default_factory=time.time)
     started: float | None = None
@@ -185,8 +187,9 @@ class RobotJobs:
         if self._thread.is_alive():
             self._thread.join(timeout=STOP_JOIN_S)
 
-    def submit(self, waypoints: np.ndarray, canvas_size: int, drawing: list) -> Job:
-        """Queue a job for ``waypoints`` (rows ``(x, y, pen_down)``); raises :class:`QueueFull`."""
+    def submit(self, waypoints: np.ndarray, canvas_size: int, drawing: list, config: DictConfig | None = None) -> Job:
+        """Queue a job for ``waypoints`` (rows ``(x, y, pen_down)``), run with ``config`` (default: the
+        server's ``execute_config``); raises :class:`QueueFull`."""
         with self._lock:
             active = sum(job.active for job in self._jobs.values())
             if active >= self.max_jobs:
@@ -194,7 +197,7 @@ class RobotJobs:
                     f"the robot is busy: {active} of at most {self.max_jobs} jobs are queued or running; try again when one finishes"
                 )
             job_id = secrets.token_hex(6)
-            job = Job(id=job_id, directory=self.jobs_dir / f"{time.strftime('%Y%m%d-%H%M%S')}-{job_id}")
+            job = Job(id=job_id, directory=self.jobs_dir / f"{time.strftime('%Y%m%d-%H%M%S')}-{job_id}", config=config)
             self._jobs[job.id] = job
             self._forget_old()
         job.directory.mkdir(parents=True)
@@ -225,7 +228,7 @@ class RobotJobs:
                 self._finish(job, error=f"{type(error).__name__}: {error}")
 
     def _run(self, job: Job) -> None:
-        config = OmegaConf.merge(self.execute_config, {"waypoints": str(job.directory / "waypoints.json")})
+        config = OmegaConf.merge(job.config or self.execute_config, {"waypoints": str(job.directory / "waypoints.json")})
         record_run(job.directory, to_container(config), seed=int(config.get("seed", 0)))
         job.status, job.started = "running", time.time()
         write_json_atomic(job.directory / "job.json", job.record())

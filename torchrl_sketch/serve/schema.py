@@ -85,6 +85,15 @@ class DrawingRequest(BaseModel):
         return Drawing(strokes=strokes, category="unknown", key_id="request")
 
 
+class ExecuteRequest(DrawingRequest):
+    """``POST /api/execute``: the drawing, and optionally the execution backend (``robot``: a
+    ``conf/robot`` name, e.g. ``sapien`` or ``plotter``) and the ``arm`` (a ``conf/arm`` name);
+    either left out is the server's ``jobs.robot`` / ``jobs.arm``."""
+
+    robot: str | None = None
+    arm: str | None = None
+
+
 def describe_location(location: tuple[int | str, ...]) -> str:
     """``("drawing", 2, 1, 5)`` -> ``"stroke 2, y[5]"``: where in the request an error is."""
     if not location:

@@ -327,7 +327,8 @@ $("teo").addEventListener("click", async () => {
   setProgress(0.02, "running");
   $("stage").textContent = "Sending the agent's strokes to TEO…";
   try {
-    const { job } = await api("/api/execute", drawingJson(redrawn.strokes));
+    const choice = { robot: $("robot-choice").value, arm: $("arm-choice").value };
+    const { job } = await api("/api/execute", { ...drawingJson(redrawn.strokes), ...choice });
     for (;;) {
       const status = await api(`/api/jobs/${job}`);
       showJob(status);
@@ -343,6 +344,22 @@ $("teo").addEventListener("click", async () => {
   }
 });
 
+// ------------------------------------------------------------------- arm and execution backend
+const ARM_NAMES = { teo: "TEO (humanoid)", panda: "Franka Panda", xarm_lite6: "UFactory xArm Lite 6" };
+const ROBOT_NAMES = { sapien: "simulated in SAPIEN", kinematic: "kinematics only", plotter: "pen plotter: SVG, HPGL, G-code" };
+
+function fillChoices(id, names, chosen, labels) {
+  const select = $(id);
+  select.replaceChildren(...names.map((name) => new Option(labels[name] || name, name, name === chosen, name === chosen)));
+  select.addEventListener("change", showRobotMode);
+}
+
+function showRobotMode() {
+  const robot = $("robot-choice").value;
+  $("robot-mode").textContent = ROBOT_NAMES[robot] || `robot=${robot}`;
+  $("arm-choice").disabled = robot === "plotter";  // a plotter has no arm
+}
+
 // ------------------------------------------------------------------------------------ start-up
 async function start() {
   paintPerson();
@@ -352,8 +369,9 @@ async function start() {
     const info = await api("/api/info");
     $("category-count").textContent = `${info.categories.length}`;
     $("categories").textContent = info.categories.join(", ");
-    $("robot-mode").textContent = info.robot === "sapien" ? "simulated in SAPIEN"
-      : info.robot === "plotter" ? "pen plotter: SVG, HPGL, G-code" : `robot=${info.robot}`;
+    fillChoices("arm-choice", info.arms, info.arm, ARM_NAMES);
+    fillChoices("robot-choice", info.robots, info.robot, ROBOT_NAMES);
+    showRobotMode();
   } catch (error) {
     showMessage(`The server did not answer: ${error.message}`);
   }
