@@ -561,7 +561,12 @@ def category_errors(cfg: DictConfig) -> list[str]:
                 "or stages.classifier=checkpoints/classifier_all.pt"
             )
     known = set(available)
+    # Scoring named categories needs only those: `evaluate data.root=DIR eval.categories=[...]` may point
+    # at a folder that holds nothing else. Training, or Table 3's default list, reads the data categories.
+    scores_named = OmegaConf.is_list(OmegaConf.select(cfg, "eval.categories")) and OmegaConf.select(cfg, "pretrain") is None
     for key in CATEGORY_KEYS:
+        if scores_named and key.startswith("data."):
+            continue
         names = OmegaConf.select(cfg, key)
         if not OmegaConf.is_list(names):
             continue
