@@ -140,11 +140,30 @@ def test_the_default_sketch_on_landscape_a3_reads_back_to_the_agents_strokes(tmp
     check_plot_files(tmp_path, config)
 
 
+def zigzag_waypoints(path):
+    """Three horizontal lines drawn top, bottom, middle: an order with pen-up travel to spare."""
+    rows, position = [[10, 10, 0]], (10, 10)
+
+    def move(x, y, pen):
+        nonlocal position
+        while position != (x, y):
+            dx, dy = (max(-5, min(5, t - p)) for t, p in zip((x, y), position))
+            position = (position[0] + dx, position[1] + dy)
+            rows.append([*position, pen])
+
+    for y in (10, 70, 40):
+        move(10, y, 0)
+        move(70, y, 1)
+    path.write_text(json.dumps({"canvas_size": 84, "waypoints": rows}))
+    return path
+
+
 def test_linesort_reorders_the_same_strokes_for_less_pen_up_travel(tmp_path):
     from torchrl_sketch.execute import run
 
-    agent = run(compose_config("execute", ["robot=plotter"]), tmp_path / "agent")
-    sorted_ = run(compose_config("execute", ["robot=plotter", "robot.plot.linesort=true"]), tmp_path / "sorted")
+    waypoints = f"waypoints={zigzag_waypoints(tmp_path / 'zigzag.json')}"
+    agent = run(compose_config("execute", ["robot=plotter", waypoints]), tmp_path / "agent")
+    sorted_ = run(compose_config("execute", ["robot=plotter", "robot.plot.linesort=true", waypoints]), tmp_path / "sorted")
     assert sorted_["linesort"] is True and sorted_["pen_up_travel_mm"] == sorted_["pen_up_travel_linesort_mm"]
     assert sorted_["pen_up_travel_mm"] < agent["pen_up_travel_mm"]
     assert sorted_["pen_up_travel_agent_order_mm"] == pytest.approx(agent["pen_up_travel_mm"])

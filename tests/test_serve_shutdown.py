@@ -25,7 +25,7 @@ from test_serve_browser import REPO_ROOT, free_port
 
 LINE = {"drawing": [[[0, 30, 60, 90], [0, 40, 0, 40]]]}
 # No camera, and a marker slowed to mm/s: a job simulates for minutes, far beyond the deadline below.
-SLOW_JOB = '["robot.sim.render=off","robot.sim.draw_speed=0.001","robot.sim.travel_speed=0.002"]'
+SLOW_JOB = '["robot.sim.render=off","robot.trajectory.draw_speed=0.001","robot.trajectory.travel_speed=0.002"]'
 MARK = "TORCHRL_SKETCH_SHUTDOWN_TEST"  # an environment variable every process of the server inherits
 DEADLINE_S = 30  # generous: the point is that nothing is left, not how fast it goes
 START_S = 600  # bounded waits for the server and the job to get going (a busy machine imports slowly)
