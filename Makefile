@@ -2,7 +2,7 @@
 PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
-# Camera frames need a Vulkan device (a GPU driver's, or Mesa lavapipe on a CPU: README); without one
+# Camera frames need a Vulkan device (a GPU driver's, or Mesa lavapipe on a CPU: docs/getting-started.md); without one
 # the demo still simulates, inks and checks collisions, and says it skipped rendering.
 
 $(VENV)/.installed: pyproject.toml

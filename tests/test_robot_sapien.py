@@ -130,7 +130,7 @@ def test_the_arm_swung_into_the_torso_is_reported_as_a_collision():
 
 def test_camera_views_are_rendered_when_a_vulkan_device_exists(tmp_path):
     if not render_device_available():
-        pytest.skip("no Vulkan device for SAPIEN's renderer (install Mesa lavapipe: scripts in README)")
+        pytest.skip("no Vulkan device for SAPIEN's renderer (install Mesa lavapipe: docs/getting-started.md)")
     from torchrl_sketch.robot.outputs import save_video
 
     waypoints = cv.trace_waypoints([np.array([[40, 40], [46, 40]])])

@@ -4,7 +4,7 @@ Every other module (data rasterisation, the environment, the expert tracer, the 
 generator, evaluation, the robot gridmap) uses these definitions, so a reference drawn by the data
 layer and the same strokes retraced by the agent give identical pixels.
 
-Conventions (decided once, documented in the README):
+Conventions (decided once, documented in docs/paper.md):
 
 * Coordinates are ``(x, y)`` in canvas pixels: ``x`` is the column (grows to the right), ``y`` is the
   row (grows downwards), as in the Quick, Draw! files and in image arrays ``canvas[y, x]``.

@@ -2,7 +2,7 @@
 # The paper's pipeline, literally: Table 1's network, Table 2's values, random-stroke pre-training,
 # Double-DQN with the classifier reward, then Table 3. Every value the result depends on is pinned
 # here, so a change of a group default never changes "paper". Decisions the paper leaves open are
-# the README's (canvas geometry, line model, similarity, reward phases, what an epoch is).
+# docs/paper.md's (canvas geometry, line model, similarity, reward phases, what an epoch is).
 precision: auto            # bf16 autocast where the hardware has native bf16, else fp32
 stages:
   classifier: checkpoints/classifier_paper13.pt   # Theta (Quick, Stat!'s classifier is not published)

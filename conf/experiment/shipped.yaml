@@ -3,8 +3,9 @@
 #   python -m torchrl_sketch.train +experiment=shipped
 # Beyond the paper: the network also sees the reference patch, the remaining ink and the time left;
 # pre-training is DAgger with the closed-loop expert; Double-DQN keeps DQfD's large-margin loss on the
-# expert's action and a share of demonstrations, after calibrating the Q-head to the expert's returns.
-# Table 2's episode, reward, gamma, epsilon, replay size, batch and target period stay.
+# expert's action and a share of demonstrations, after calibrating the Q-head to the expert's returns,
+# rewards the similarity gain over the whole episode and keeps its best validation checkpoint.
+# Table 2's episode length, gamma, epsilon, replay size, batch, target period and strokes stay.
 threads: 2
 precision: auto
 stages:
@@ -38,7 +39,7 @@ dqn:
   max_total_strokes: 150000 # Table 2's 15e4 strokes
   updates_per_batch: 16     # one update per 8 strokes
   warmup_frames: 2000
-  n_steps: 1                # 3-step returns held the start but gained less (README, Ablations)
+  n_steps: 1                # 3-step returns held the start but gained less (docs/results.md, Ablations)
   loss_function: smooth_l1  # Huber TD error: bounded gradients while the values are still being learnt
   margin:
     weight: 10.0            # DQfD's large-margin loss on the demonstrations, all along
