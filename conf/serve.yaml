@@ -28,13 +28,20 @@ limits:
   max_points: 5000        # points over all strokes (simplified files: at most 723; the page sends its pointer path)
   max_abs_coordinate: 1.0e6   # |x|, |y| in the client's units
 
-# Redraws and guesses are batched: requests that arrive while the agent is busy, or in a burst, run
-# together in one batched SketchEnv episode (one Q-network forward pass per move for the whole batch).
+# Redraws and guesses are batched, each on a worker thread of its own: requests that arrive while the
+# worker is busy, or in a burst, run together (a redraw batch is one SketchEnv episode, one Q-network
+# forward pass per move for the whole batch; a guess batch is one classifier forward pass).
 batching:
-  max_batch: 32           # drawings per batched episode
-  quiet_ms: 20            # a batch closes when no request has come for this long ...
-  max_wait_ms: 200        # ... or this long after its first request
-  max_pending: 128        # requests waiting for the agent; beyond, 503
+  redraw:
+    max_batch: 32         # drawings per batched episode
+    quiet_ms: 20          # a batch closes when no request has come for this long ...
+    max_wait_ms: 200      # ... or this long after its first request
+    max_pending: 128      # requests waiting; beyond, 503
+  classify:               # a guess costs milliseconds: waiting long for company would cost more than it saves
+    max_batch: 64
+    quiet_ms: 2
+    max_wait_ms: 20
+    max_pending: 256
 
 # Robot jobs (POST /api/execute): one at a time, each in its own process, running
 # torchrl_sketch.execute.run on the agent's waypoints with conf/execute.yaml, robot=<robot>, arm=<arm> and overrides.

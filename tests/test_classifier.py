@@ -85,6 +85,14 @@ def test_short_training_clearly_beats_chance_and_writes_its_outputs(trained):
     assert metrics["test"]["mean_theta"] > 0.45
     assert set(metrics["test"]["per_category"]) == set(SMALL_CATEGORIES)
     assert sum(sum(row) for row in metrics["test"]["confusion_matrix"]) == metrics["test"]["test_sketches"]
+    # The validation split is the agent's (data.val_fraction), held out of training like the test split.
+    drawings = [d for c in SMALL_CATEGORIES for d in load_category(None, c, limit=200)]
+    expected = {split: len(split_drawings(drawings, split, test_fraction=0.2, val_fraction=0.05))
+                for split in ("train", "validation", "test")}
+    assert metrics["train_sketches"] == expected["train"]
+    assert metrics["validation"]["test_sketches"] == expected["validation"] > 0
+    assert metrics["test"]["test_sketches"] == expected["test"]
+    assert metrics["validation"]["accuracy"] > 0.6
     rows = (run_dir / "metrics.csv").read_text().splitlines()
     assert rows[0].split(",")[:3] == ["category", "test_sketches", "accuracy"] and len(rows) == 1 + 4
     assert (run_dir / "confusion_matrix.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

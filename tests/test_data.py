@@ -8,6 +8,7 @@ import random
 import warnings
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import torch
@@ -414,3 +415,17 @@ def test_a_composed_configs_train_validation_and_test_drawings_are_disjoint(quic
            (("train", train), ("validation", validation), ("test", test))}
     assert not (ids["train"] & ids["validation"] or ids["train"] & ids["test"] or ids["validation"] & ids["test"])
     assert all(split_of(k, cfg.data.test_fraction, cfg.data.val_fraction) == "validation" for k in ids["validation"])
+
+
+def test_references_are_opencv_lines_through_the_patch_sized_moves(quickdraw_root):
+    """The stamped rasteriser inks what ``cv2.line`` inks along every patch-sized move, on real sketches."""
+    for category in ("cat", "sun", "The Mona Lisa", "squiggle"):
+        for drawing in load_category(quickdraw_root, category, limit=30):
+            expected = np.zeros((canvas.CANVAS_SIZE, canvas.CANVAS_SIZE), np.uint8)
+            for stroke in drawing_to_canvas(drawing):
+                dense = [tuple(stroke[0])]
+                for start, end in zip(stroke[:-1], stroke[1:]):
+                    dense += canvas.split_segment(start, end)[1:]
+                for start, end in zip(dense, dense[1:] or dense):  # a one-point stroke is a dot
+                    cv2.line(expected, tuple(map(int, start)), tuple(map(int, end)), 1, canvas.LINE_THICKNESS, cv2.LINE_8)
+            assert np.array_equal(rasterize(drawing), expected), drawing.key_id

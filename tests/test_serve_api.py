@@ -82,10 +82,10 @@ def test_a_bad_serve_override_fails_when_the_config_is_composed():
         compose_config("serve", ["port=abc"])
     assert "port" in str(error.value.__cause__) and "abc" in str(error.value.__cause__)
     with pytest.raises(ConfigError) as error:
-        compose_config("serve", ["port=70000", "jobs.robot=arm", "jobs.arm=ur5", "limits.max_points=0", "batching.max_wait_ms=-1"])
+        compose_config("serve", ["port=70000", "jobs.robot=arm", "jobs.arm=ur5", "limits.max_points=0", "batching.redraw.max_wait_ms=-1"])
     for line in ("port=70000: expected a TCP port in [0, 65535]", "jobs.robot='arm': expected one of the robot configs in conf/robot: kinematic, plotter, sapien",
                  "jobs.arm='ur5': expected one of the arm configs in conf/arm: panda, teo, xarm_lite6",
-                 "limits.max_points=0: expected a number > 0", "batching.max_wait_ms=-1.0: expected a number >= 0"):
+                 "limits.max_points=0: expected a number > 0", "batching.redraw.max_wait_ms=-1.0: expected a number >= 0"):
         assert line in str(error.value)
 
 

@@ -18,9 +18,10 @@ Conventions (decided once, documented in docs/paper.md):
   ``1 - MSE`` against the paper's sketches, and a pen one pixel off a reference line still overlaps
   it). The environment stamps the exact pixel sets that ``cv2.line`` produces for each of the
   ``PATCH_SIZE**2`` possible moves (a lookup table built from OpenCV itself), clipped to the canvas,
-  and references are rasterised by splitting every segment into such moves
-  (:func:`split_segment`). The two agree pixel for pixel wherever a line does not touch the canvas
-  border, which references never do (``CANVAS_MARGIN``).
+  and references are rasterised by splitting every segment into such moves (:func:`split_segment`)
+  and stamping the same pixel sets, so retracing a reference reproduces it pixel for pixel. Both are
+  ``cv2.line``'s pixels for every line that does not touch the canvas border, which references
+  never do (``CANVAS_MARGIN``).
 * Canvases are binary: ink = 1, background = 0. Stored bit-packed (:func:`pack_canvas`), LSB first,
   pixel ``i = y * M + x`` in byte ``i // 8``, bit ``i % 8``.
 * Similarity: ``1 - sum((C - R)^2) / sum(R^2)`` (0 for an empty canvas, 1 for a perfect copy);
@@ -115,12 +116,18 @@ def _round_half_up(numerator: int, denominator: int) -> int:
 
 
 def densify_stroke(points: np.ndarray, max_step: int = MAX_STEP) -> np.ndarray:
-    """A stroke's integer points with every move cut to at most ``max_step`` pixels per axis."""
+    """A stroke's integer points with every move cut to at most ``max_step`` pixels per axis.
+
+    :func:`split_segment` applied to every segment at once, with the same integer arithmetic.
+    """
     points = np.asarray(points, dtype=np.int64).reshape(-1, 2)
-    dense = [tuple(points[0])]
-    for start, end in zip(points[:-1], points[1:]):
-        dense.extend(split_segment(start, end, max_step)[1:])
-    return np.asarray(dense, dtype=np.int64)
+    deltas = np.diff(points, axis=0)
+    cuts = np.maximum(1, -(-np.abs(deltas).max(axis=1, initial=0) // max_step))  # ceil, at least one move
+    segment = np.repeat(np.arange(len(deltas)), cuts)
+    step = np.arange(len(segment)) - np.repeat(np.cumsum(cuts) - cuts, cuts) + 1  # 1..n within each segment
+    n = cuts[segment, None]
+    moved = points[segment] + (2 * deltas[segment] * step[:, None] + n) // (2 * n)
+    return np.concatenate([points[:1], moved])
 
 
 def rasterize_strokes(
@@ -131,16 +138,37 @@ def rasterize_strokes(
 ) -> np.ndarray:
     """Draw strokes of integer canvas points with the environment's line model; uint8 {0, 1}.
 
-    A one-point stroke is a dot. Points must already lie inside the canvas (see
-    :func:`fit_to_canvas`).
+    Every segment is cut into patch-sized moves (:func:`split_segment`) and each move inks its
+    :func:`stamp_table` pixels, clipped to the canvas: the pixels the environment inks for the same
+    moves, and ``cv2.line``'s for every move that stays inside the canvas. A one-point stroke is a dot.
+    All moves of all strokes are cut and stamped at once in numpy, so fitting a person's drawing
+    costs a fraction of a millisecond.
     """
     canvas = np.zeros((canvas_size, canvas_size), np.uint8)
-    for stroke in strokes:
-        dense = densify_stroke(stroke, max_step)
-        if len(dense) == 1:
-            cv2.line(canvas, tuple(map(int, dense[0])), tuple(map(int, dense[0])), 1, thickness, cv2.LINE_8)
-        for start, end in zip(dense[:-1], dense[1:]):
-            cv2.line(canvas, tuple(map(int, start)), tuple(map(int, end)), 1, thickness, cv2.LINE_8)
+    strokes = [np.asarray(stroke, dtype=np.int64).reshape(-1, 2) for stroke in strokes]
+    strokes = [stroke for stroke in strokes if len(stroke)]
+    if not strokes:
+        return canvas
+    points = np.concatenate(strokes)
+    stroke_of = np.repeat(np.arange(len(strokes)), [len(stroke) for stroke in strokes])
+    within = stroke_of[1:] == stroke_of[:-1]
+    origin, delta = points[:-1][within], np.diff(points, axis=0)[within]
+    singles = np.array([len(stroke) == 1 for stroke in strokes])
+    origin = np.concatenate([origin, points[np.searchsorted(stroke_of, np.flatnonzero(singles))]])
+    delta = np.concatenate([delta, np.zeros((int(singles.sum()), 2), np.int64)])  # a dot: the zero move
+    # Move k of a segment cut into n goes from origin + round(delta (k-1) / n) to origin + round(delta k / n).
+    cuts = np.maximum(1, -(-np.abs(delta).max(axis=1, initial=0) // max_step))
+    segment = np.repeat(np.arange(len(delta)), cuts)
+    k = np.arange(len(segment)) - np.repeat(np.cumsum(cuts) - cuts, cuts) + 1
+    n, d = cuts[segment, None], delta[segment]
+    before = (2 * d * (k[:, None] - 1) + n) // (2 * n)
+    move = (2 * d * k[:, None] + n) // (2 * n) - before
+    offsets, valid = (table.numpy() for table in stamp_table(2 * max_step + 1, thickness))
+    index = (move[:, 1] + max_step) * (2 * max_step + 1) + (move[:, 0] + max_step)
+    pixels = (origin[segment] + before)[:, None, :] + offsets[index]
+    pixels = pixels[valid[index]]
+    inside = np.all((pixels >= 0) & (pixels < canvas_size), axis=1)
+    canvas[pixels[inside, 1], pixels[inside, 0]] = 1
     return canvas
 
 
@@ -151,22 +179,23 @@ def fit_to_canvas(
 
     The drawing's bounding box is scaled uniformly (aspect ratio kept) so its longer side spans
     ``canvas_size - 1 - 2 * margin`` pixels, centred on the canvas; points are rounded to the nearest
-    pixel and repeated points are dropped.
+    pixel and repeated points are dropped (within a stroke).
     """
-    stacked = np.concatenate([np.asarray(s, dtype=np.float64).reshape(-1, 2) for s in strokes])
+    parts = [np.asarray(s, dtype=np.float64).reshape(-1, 2) for s in strokes]
+    stacked = np.concatenate(parts)
     low, high = stacked.min(axis=0), stacked.max(axis=0)
     extent = float((high - low).max())
     span = canvas_size - 1 - 2 * margin
     scale = span / extent if extent > 0 else 0.0
     offset = (canvas_size - 1 - (high - low) * scale) / 2.0
-    fitted = []
-    for stroke in strokes:
-        pixels = np.floor((np.asarray(stroke, dtype=np.float64).reshape(-1, 2) - low) * scale + offset + 0.5)
-        pixels = pixels.astype(np.int64)
-        keep = np.ones(len(pixels), bool)
-        keep[1:] = np.any(pixels[1:] != pixels[:-1], axis=1)
-        fitted.append(pixels[keep])
-    return fitted
+    pixels = np.floor((stacked - low) * scale + offset + 0.5).astype(np.int64)
+    lengths = np.array([len(part) for part in parts])
+    ends = np.cumsum(lengths)
+    keep = np.ones(len(pixels), bool)  # a stroke's first point, and every point that moves
+    keep[1:] = np.any(pixels[1:] != pixels[:-1], axis=1)
+    keep[(ends - lengths)[lengths > 0]] = True
+    kept_ends = np.concatenate([[0], np.cumsum(keep)])[ends]
+    return np.split(pixels[keep], kept_ends[:-1])
 
 
 # ---------------------------------------------------------------------------------------- packing

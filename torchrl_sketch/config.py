@@ -355,6 +355,12 @@ class ServeBatchingConfig:
 
 
 @dataclass
+class ServeBatchingGroups:
+    redraw: ServeBatchingConfig = MISSING
+    classify: ServeBatchingConfig = MISSING
+
+
+@dataclass
 class ServeJobsConfig:
     robot: str = MISSING  # a conf/robot/<name>.yaml (checked in validate)
     arm: str = MISSING    # a conf/arm/<name>.yaml (checked in validate)
@@ -374,7 +380,7 @@ class ServeRoot(RunConfig):
     guesses: int = MISSING
     bf16: bool = MISSING
     limits: ServeLimitsConfig = MISSING
-    batching: ServeBatchingConfig = MISSING
+    batching: ServeBatchingGroups = MISSING
     jobs: ServeJobsConfig = MISSING
 
 
@@ -461,7 +467,8 @@ POSITIVE = (
     "data.limit_per_category", "classifier.max_per_category", "classifier.model.input_pool",
     "classifier.model.first_kernel", "classifier.model.first_stride",
     "max_moves", "guesses", "limits.max_body_bytes", "limits.max_strokes", "limits.max_points",
-    "limits.max_abs_coordinate", "batching.max_batch", "batching.max_pending", "jobs.max_jobs", "jobs.timeout_s",
+    "limits.max_abs_coordinate", "batching.redraw.max_batch", "batching.redraw.max_pending",
+    "batching.classify.max_batch", "batching.classify.max_pending", "jobs.max_jobs", "jobs.timeout_s",
     "jobs.keep",
 )
 NON_NEGATIVE = (
@@ -470,7 +477,8 @@ NON_NEGATIVE = (
     "env.step_penalty", "env.pixel_strokes", "dqn.pixel_strokes", "collector.init_random_frames",
     "collector.num_workers", "classifier.train.weight_decay", "classifier.augment.max_shift",
     "classifier.augment.stroke_jitter", "classifier.augment.max_scale", "classifier.augment.max_rotation_deg",
-    "pretrain.style.long_move_bias", "batching.quiet_ms", "batching.max_wait_ms",
+    "pretrain.style.long_move_bias", "batching.redraw.quiet_ms", "batching.redraw.max_wait_ms",
+    "batching.classify.quiet_ms", "batching.classify.max_wait_ms",
 )
 PROBABILITIES = (
     "data.test_fraction", "data.val_fraction", "dqn.gamma", "dqn.epsilon", "dqn.demonstrations.share", "classifier.test_fraction", "classifier.model.dropout",

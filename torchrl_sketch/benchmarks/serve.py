@@ -7,7 +7,7 @@ the request to the last byte of the answer.
 ``redraw``: ``POST /api/redraw`` one request at a time, then ``--clients`` requests at once,
 ``--rounds`` times. Each ``--variants`` entry (space-separated overrides of ``conf/serve.yaml``)
 repeats the concurrent rounds on a server started with it, so that its effect is a ratio measured on
-the same machine in the same run: by default one drawing per episode (``batching.max_batch=1``, what
+the same machine in the same run: by default one drawing per episode (``batching.redraw.max_batch=1``, what
 batching gains) and the Q-network in bfloat16 (``bf16=true``).
 
 ``classify``: ``POST /api/classify``, the page's live guesses, from each of ``--classify-clients``
@@ -40,7 +40,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--clients", type=int, default=16, help="redraw requests sent at once per round")
     p.add_argument("--rounds", type=int, default=5, help="concurrent rounds timed")
     p.add_argument("--sequential", type=int, default=16, help="single requests timed one after another")
-    p.add_argument("--variants", nargs="*", default=["batching.max_batch=1", "bf16=true"],
+    p.add_argument("--variants", nargs="*", default=["batching.redraw.max_batch=1", "bf16=true"],
                    help="server variants for the concurrent rounds, each a space-separated list of overrides")
     p.add_argument("--overrides", nargs="*", default=[], help="overrides of conf/serve.yaml for every server")
     p.add_argument("--endpoints", nargs="+", choices=("redraw", "classify"), default=["redraw", "classify"],

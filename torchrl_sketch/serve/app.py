@@ -76,10 +76,11 @@ def create_app(cfg: DictConfig, run_dir: Path) -> FastAPI:
     sketcher = Sketcher(
         resolve_path(cfg.checkpoint), resolve_path(cfg.classifier.checkpoint), cfg.max_moves, cfg.guesses, cfg.device, cfg.bf16
     )
-    batching = cfg.batching
-    timing = batching.max_batch, batching.quiet_ms / 1e3, batching.max_wait_ms / 1e3, batching.max_pending
-    redraws = BatchWorker(sketcher.redraw, *timing, "redraw")
-    classifications = BatchWorker(sketcher.classify, *timing, "classify")
+    def timing(batching: DictConfig) -> tuple:
+        return batching.max_batch, batching.quiet_ms / 1e3, batching.max_wait_ms / 1e3, batching.max_pending
+
+    redraws = BatchWorker(sketcher.redraw, *timing(cfg.batching.redraw), "redraw")
+    classifications = BatchWorker(sketcher.classify, *timing(cfg.batching.classify), "classify")
     jobs = RobotJobs(execute_config(cfg.jobs), Path(run_dir) / "jobs", cfg.jobs.max_jobs, cfg.jobs.timeout_s, cfg.jobs.keep)
 
     @asynccontextmanager

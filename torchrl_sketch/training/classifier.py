@@ -201,18 +201,20 @@ def resolve_categories(spec: str | Sequence[str], root: Path) -> list[str]:
 
 
 def load_splits(
-    root: Path, categories: Sequence[str], test_fraction: float, limit: int | None, canvas_size: int, margin: int
+    root: Path, categories: Sequence[str], test_fraction: float, val_fraction: float, limit: int | None,
+    canvas_size: int, margin: int,
 ) -> dict[str, tuple[list[list[np.ndarray]], np.ndarray]]:
-    """Canvas strokes and category labels of the train and test splits of every category.
+    """Canvas strokes and category labels of the train, validation and test splits of every category.
 
-    The test split is the held-out set every reported figure comes from. A validation split for
-    choosing settings would be carved out of ``"train"`` here, by the same key_id hash.
+    The key_id hash of :func:`torchrl_sketch.data.split_of`: the validation split is the agent's
+    (``data.val_fraction``), so choosing the classifier's settings reads the same sketches as choosing
+    the agent's; the test split is the held-out set every reported figure comes from.
     """
-    splits: dict[str, tuple[list, list]] = {"train": ([], []), "test": ([], [])}
+    splits: dict[str, tuple[list, list]] = {"train": ([], []), "validation": ([], []), "test": ([], [])}
     for label, category in enumerate(categories):
         drawings = load_category(root, category, limit=limit)
         for split, (strokes, labels) in splits.items():
-            chosen = split_drawings(drawings, split, test_fraction=test_fraction)
+            chosen = split_drawings(drawings, split, test_fraction=test_fraction, val_fraction=val_fraction)
             strokes += [drawing_to_canvas(drawing, canvas_size, margin) for drawing in chosen]
             labels += [label] * len(chosen)
     return {split: (strokes, np.asarray(labels, dtype=np.int64)) for split, (strokes, labels) in splits.items()}
@@ -403,8 +405,8 @@ def record_metrics(metrics: dict[str, Any]) -> dict[str, Any]:
     The matrix (``C x C`` counts, 119K numbers for 345 categories) stays in the run directory's
     ``metrics.json`` and ``confusion_matrix.png``; ``most_confused`` summarises it here.
     """
-    test = {key: value for key, value in metrics["test"].items() if key != "confusion_matrix"}
-    return {**metrics, "test": test}
+    return {**metrics, **{split: {key: value for key, value in metrics[split].items() if key != "confusion_matrix"}
+                          for split in ("validation", "test") if split in metrics}}
 
 
 def run_classifier_training(cfg: DictConfig, run_dir: str | Path) -> Path:
@@ -433,8 +435,11 @@ def run_classifier_training(cfg: DictConfig, run_dir: str | Path) -> Path:
             "the classifier's train split must exclude every sketch the agent is tested on"
         )
     preparing = time.perf_counter()
-    splits = load_splits(root, categories, test_fraction, settings.max_per_category, canvas_size, int(cfg.data.margin))
+    val_fraction = float(cfg.data.val_fraction)
+    splits = load_splits(root, categories, test_fraction, val_fraction, settings.max_per_category, canvas_size,
+                         int(cfg.data.margin))
     (train_strokes, train_labels), (test_strokes, test_labels) = splits["train"], splits["test"]
+    val_strokes, val_labels = splits["validation"]
     for split, labels in (("train", train_labels), ("test", test_labels)):
         missing = [name for label, name in enumerate(categories) if not (labels == label).any()]
         if missing:
@@ -444,6 +449,7 @@ def run_classifier_training(cfg: DictConfig, run_dir: str | Path) -> Path:
             )
     train_canvases = PrefixCanvases(train_strokes, canvas_size)
     test_canvases = PrefixCanvases(test_strokes, canvas_size)
+    val_canvases = PrefixCanvases(val_strokes, canvas_size)
     prepare_seconds = time.perf_counter() - preparing
 
     model = SketchClassifier(len(categories), canvas_size=canvas_size, **OmegaConf.to_container(settings.model, resolve=True))
@@ -479,15 +485,13 @@ def run_classifier_training(cfg: DictConfig, run_dir: str | Path) -> Path:
             progress.set_postfix(loss=f"{loss.item():.3f}", acc=f"{accuracy:.3f}")
     train_seconds, train_cpu_seconds = time.perf_counter() - started, time.process_time() - started_cpu
 
-    test = evaluate(
-        model,
-        test_canvases,
-        test_labels,
-        categories,
-        batch_size=int(settings.eval.batch_size),
-        prefix_fraction=float(settings.eval.prefix_fraction),
-        device=device,
-    )
+    def held_out(canvases: PrefixCanvases, labels: np.ndarray) -> dict[str, Any]:
+        return evaluate(model, canvases, labels, categories, batch_size=int(settings.eval.batch_size),
+                        prefix_fraction=float(settings.eval.prefix_fraction), device=device)
+
+    test = held_out(test_canvases, test_labels)
+    # A few drawings per category may leave the validation split empty; it is then not reported.
+    validation = held_out(val_canvases, val_labels) if len(val_labels) else None
     metrics = {
         "categories": categories,
         "train_sketches": len(train_canvases),
@@ -501,6 +505,8 @@ def run_classifier_training(cfg: DictConfig, run_dir: str | Path) -> Path:
         "final_train_loss": log_rows[-1]["loss"],
         "test": test,
     }
+    if validation is not None:
+        metrics["validation"] = validation
     with open(run_dir / "train_log.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=["step", "loss", "accuracy", "lr"])
         writer.writeheader()
@@ -516,6 +522,7 @@ def run_classifier_training(cfg: DictConfig, run_dir: str | Path) -> Path:
     print(
         f"classifier: {len(categories)} categories, test top-1 {test['accuracy']:.3f} top-3 {test['top3_accuracy']:.3f} "
         f"(chance {test['chance']:.3f}), prefix top-1 {test['prefix_accuracy']:.3f}, "
-        f"mean Theta {test['mean_theta']:.3f}, {train_seconds:.0f} s training -> {checkpoint}"
+        f"mean Theta {test['mean_theta']:.3f}; validation top-1 {validation['accuracy'] if validation else float('nan'):.3f} "
+        f"top-3 {validation['top3_accuracy'] if validation else float('nan'):.3f}, {train_seconds:.0f} s training -> {checkpoint}"
     )
     return checkpoint
