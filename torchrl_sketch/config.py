@@ -47,6 +47,13 @@ class LossFunction(str, Enum):
     smooth_l1 = "smooth_l1"
 
 
+class CalibrationSource(str, Enum):
+    """Whose Monte-Carlo returns the Q-head is calibrated to before TD learning (training/dqfd.py)."""
+
+    expert = "expert"  # Q(s, a_E) = the expert's return on its own demonstrations
+    agent = "agent"    # Q(s, a) = the greedy agent's return on its own episodes: the values TD will see
+
+
 class Precision(str, Enum):
     """Number format of the networks in training (torchrl_sketch/precision.py)."""
 
@@ -213,6 +220,7 @@ class DemonstrationsConfig:
 @dataclass
 class CalibrationConfig:
     enabled: bool = MISSING
+    source: CalibrationSource = MISSING
     ridge: float = MISSING
 
 

@@ -30,5 +30,7 @@ demonstrations:
   share: 0.0                # share of every batch drawn from the expert's own transitions
   episodes: 256             # expert episodes kept in the demonstration buffer
 calibration:                # before TD: every Q-value of a state shifted by one fitted offset (ranking kept),
-  enabled: false            # so that Q(s, a_E) matches the expert's Monte-Carlo return
+  enabled: false            # so that Q(s, a) matches a Monte-Carlo return:
+  source: expert            # expert: the expert's, for its action on its demonstrations; agent: the greedy
+                            # agent's, for its own action on its own episodes (the returns TD then sees)
   ridge: 1.0                # ridge penalty of that least-squares fit

@@ -14,7 +14,9 @@ supervised signal during TD learning:
 * :func:`calibrate_value_offset`: before the first TD step, moves the Q-head from the logits'
   scale to the returns' without changing any ranking: every Q-value of a state gets the same
   offset ``u . h(s) + c`` (``h`` the FC 512 features), fitted by ridge regression so that
-  ``Q(s, a_E)`` matches the expert's Monte-Carlo return (:func:`monte_carlo_returns`). Adding ``u``
+  ``Q(s, a_E)`` matches the expert's Monte-Carlo return (:func:`monte_carlo_returns`), or
+  (``dqn.calibration.source=agent``) ``Q(s, a)`` of the greedy agent's own action its own return,
+  so that TD's first targets are not systematically below the values they correct. Adding ``u``
   to every row of the last layer's weights and ``c`` to its biases is that offset, so the greedy
   policy the pre-training learnt is exactly the one Double-DQN starts from.
 """
@@ -91,26 +93,26 @@ def large_margin_loss(q_values: torch.Tensor, expert_action: torch.Tensor, margi
 
 @torch.no_grad()
 def calibrate_value_offset(network, samples: TensorDictBase, returns: torch.Tensor, ridge: float,
-                           chunk: int = 1024) -> dict[str, float]:
+                           action_key: str = "expert_action", chunk: int = 1024) -> dict[str, float]:
     """Fit and apply the per-state offset of the module docstring; returns the fit's RMS error before and after.
 
     ``network`` is the actor's :class:`~torchrl_sketch.models.SketchQNetwork`; ``samples`` hold its
-    observation keys and ``"expert_action"``; ``returns`` are the expert's returns in those states.
+    observation keys and ``action_key``, the action taken; ``returns`` are the returns that followed.
     """
     from torchrl_sketch.models.qnet import OBSERVATION_KEYS
 
     qnet, last = network.qnet, network.qnet.output_network[-1]
-    features, expert_q = [], []
+    features, taken_q = [], []
     for start in range(0, len(samples), chunk):
         part = samples[start : start + chunk]
         streams = qnet.expand({key: part[key] for key in OBSERVATION_KEYS}, torch.bfloat16 if network.bf16 else torch.float32)
         with torch.autocast(streams[0].device.type, dtype=torch.bfloat16, enabled=network.bf16):
             hidden = qnet.hidden(*streams).float()
         features.append(hidden)
-        expert_q.append(last(hidden).gather(-1, part["expert_action"].reshape(-1, 1)).squeeze(-1))
-    hidden, expert_q = torch.cat(features), torch.cat(expert_q)
+        taken_q.append(last(hidden).gather(-1, part[action_key].reshape(-1, 1)).squeeze(-1))
+    hidden, taken_q = torch.cat(features), torch.cat(taken_q)
     design = torch.cat([hidden, torch.ones_like(hidden[:, :1])], dim=1)
-    residual = returns.to(design) - expert_q
+    residual = returns.to(design) - taken_q
     gram = design.T @ design + ridge * torch.eye(design.shape[1], device=design.device)
     offset = torch.linalg.solve(gram, design.T @ residual)
     last.weight.add_(offset[:-1].to(last.weight.dtype))

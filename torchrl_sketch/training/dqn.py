@@ -15,8 +15,8 @@ their own buffer and sampled at a fixed share of every batch (``demonstrations``
 large-margin loss on the expert's action for those demonstrations (``margin.weight``) and, annealed
 over training, for the agent's own transitions labelled by the closed-loop expert as they are
 collected (``margin.agent_weight`` -> ``margin.agent_weight_end``), and a calibration of the Q-head
-to the expert's Monte-Carlo returns before the first TD step that leaves the greedy policy
-unchanged (``calibration.enabled``).
+to the expert's (or the greedy agent's own) Monte-Carlo returns before the first TD step that leaves
+the greedy policy unchanged (``calibration.enabled``, ``calibration.source``).
 
 Checkpoints are atomic and carry everything needed to resume with the same step count; every
 ``eval.interval`` strokes the greedy agent redraws the validation sketches (``eval/similarity``),
@@ -125,17 +125,24 @@ def make_loss(cfg: DictConfig, actor, action_spec) -> DQNLoss:
 def uses_expert(cfg: DictConfig) -> bool:
     """Whether any DQfD switch needs the closed-loop expert."""
     dqn = cfg.dqn
-    return labels_agent_transitions(cfg) or dqn.demonstrations.share > 0 or dqn.calibration.enabled
+    calibrates_to_expert = dqn.calibration.enabled and dqn.calibration.source.value == "expert"
+    return labels_agent_transitions(cfg) or dqn.demonstrations.share > 0 or calibrates_to_expert
 
 
 @torch.no_grad()
-def demonstrations(cfg: DictConfig, expert: SketchExpert, env: SketchEnv, generator: torch.Generator) -> TensorDict:
-    """Expert episodes ``[E, T]`` in the training environment (Theta rewards included), with ``"expert_action"``."""
+def training_episodes(cfg: DictConfig, policy, env: SketchEnv, generator: torch.Generator) -> TensorDict:
+    """``dqn.demonstrations.episodes`` whole episodes ``[E, T]`` of ``policy`` on random training
+    sketches, in the training environment (Theta rewards included)."""
     count = int(cfg.dqn.demonstrations.episodes)
     indices = torch.randint(len(env.references), (count,), generator=generator)
-    demo_env = make_env(cfg, env.references, env.theta, env.device, int(cfg.seed), count)
-    start = demo_env.reset(TensorDict(reference_index=indices.to(env.device), batch_size=[count], device=env.device))
-    episodes = demo_env.rollout(env.total_strokes, expert_policy(expert), auto_reset=False, tensordict=start)
+    episode_env = make_env(cfg, env.references, env.theta, env.device, int(cfg.seed), count)
+    start = episode_env.reset(TensorDict(reference_index=indices.to(env.device), batch_size=[count], device=env.device))
+    return episode_env.rollout(env.total_strokes, policy, auto_reset=False, tensordict=start)
+
+
+def demonstrations(cfg: DictConfig, expert: SketchExpert, env: SketchEnv, generator: torch.Generator) -> TensorDict:
+    """Expert episodes ``[E, T]`` (:func:`training_episodes`), with ``"expert_action"``."""
+    episodes = training_episodes(cfg, expert_policy(expert), env, generator)
     episodes["expert_action"] = episodes["action"]
     return episodes
 
@@ -171,8 +178,9 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
     logger = make_logger(cfg, run_dir, "dqn")
     resuming = bool(cfg.resume) and checkpoint_path.is_file()
     calibrate = bool(dqn.calibration.enabled) and not resuming  # a resumed Q-head is calibrated already
-    demo_buffer = None
-    if expert is not None and (demo_share > 0 or calibrate):
+    to_expert = dqn.calibration.source.value == "expert"
+    demo_buffer, episodes = None, None
+    if expert is not None and (demo_share > 0 or (calibrate and to_expert)):
         episodes = demonstrations(cfg, expert, env, generator)
         if demo_share > 0:
             demo_buffer = make_replay_buffer(cfg, episodes.numel(), device)
@@ -192,9 +200,14 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
         print(f"resumed {checkpoint_path} at {frames} frames, {updates} updates")
     else:
         if calibrate:
+            if not to_expert:  # the greedy agent's own episodes
+                actor.eval()
+                episodes = training_episodes(cfg, actor, env, generator)
+                actor.train()
             returns = monte_carlo_returns(episodes["next", "reward"].squeeze(-1), float(dqn.gamma)).reshape(-1)
             log_metrics(logger, calibrate_value_offset(actor.module[0].module, episodes.reshape(-1), returns,
-                                                       float(dqn.calibration.ridge)), 0)
+                                                       float(dqn.calibration.ridge),
+                                                       action_key="expert_action" if to_expert else "action"), 0)
         target_updater.step()
     eval_references = evaluation_references(cfg, int(dqn.eval.sketches_per_category)).to(device)
 
