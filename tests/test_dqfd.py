@@ -163,36 +163,16 @@ def compose_path(value):
     return resolve_checkpoint(value)
 
 
-def test_calibration_moves_q_values_to_the_returns_and_keeps_every_ranking(sketches):
+@pytest.mark.parametrize("source", ["expert", "agent"])
+def test_calibration_moves_q_values_to_the_returns_and_keeps_every_ranking(sketches, source):
+    """``dqn.calibration.source``: Q of the action taken (the expert's on its demonstrations, or the greedy
+    agent's on its own episodes) is fitted to the return that followed, by one offset per state."""
     references, expert = sketches
     torch.manual_seed(0)
     actor = make_qvalue_actor(QNetwork(time_features=True, total_strokes=30, pixel_strokes=30))
     env = SketchEnv(references, 9, pixel_strokes=30, total_strokes=30)
     with torch.no_grad():
-        episodes = env.rollout(30, expert_policy(expert), auto_reset=False,
-                               tensordict=env.reset(TensorDict(reference_index=torch.arange(9), batch_size=[9])))
-    episodes["expert_action"] = episodes["action"]
-    samples = episodes.reshape(-1)
-    returns = monte_carlo_returns(episodes["next", "reward"].squeeze(-1), 0.9).reshape(-1)
-    before = actor(samples.clone())["action_value"]
-    fit = calibrate_value_offset(actor.module[0].module, samples, returns, ridge=1e-3)
-    after = actor(samples.clone())["action_value"]
-    assert fit["calibration/rms_after"] < 0.5 * fit["calibration/rms_before"]
-    shift = after - before
-    assert torch.allclose(shift, shift[:, :1].expand_as(shift), atol=1e-4), "one offset per state, for every action"
-    assert torch.equal(after.argmax(-1), before.argmax(-1)), "the greedy policy is unchanged"
-    expert_q = after.gather(-1, samples["expert_action"][:, None]).squeeze(-1)
-    assert (expert_q - returns).square().mean().sqrt().item() == pytest.approx(fit["calibration/rms_after"], rel=1e-3)
-
-
-def test_calibration_to_the_agents_own_returns_fits_its_greedy_action(sketches):
-    """``dqn.calibration.source=agent``: Q of the action the greedy agent took matches the return it got."""
-    references, _ = sketches
-    torch.manual_seed(0)
-    actor = make_qvalue_actor(QNetwork(time_features=True, total_strokes=30, pixel_strokes=30))
-    env = SketchEnv(references, 9, pixel_strokes=30, total_strokes=30)
-    with torch.no_grad():
-        episodes = env.rollout(30, actor, auto_reset=False,
+        episodes = env.rollout(30, expert_policy(expert) if source == "expert" else actor, auto_reset=False,
                                tensordict=env.reset(TensorDict(reference_index=torch.arange(9), batch_size=[9])))
     samples = episodes.reshape(-1)
     returns = monte_carlo_returns(episodes["next", "reward"].squeeze(-1), 0.9).reshape(-1)
@@ -201,6 +181,9 @@ def test_calibration_to_the_agents_own_returns_fits_its_greedy_action(sketches):
     after = actor(samples.clone())["action_value"]
     assert fit["calibration/rms_after"] < 0.5 * fit["calibration/rms_before"]
     shift = after - before
-    assert torch.allclose(shift, shift[:, :1].expand_as(shift), atol=1e-4), "one offset per state: the ranking is kept"
-    greedy_q = after.gather(-1, samples["action"][:, None]).squeeze(-1)
-    assert (greedy_q - returns).square().mean().sqrt().item() == pytest.approx(fit["calibration/rms_after"], rel=1e-3)
+    assert torch.allclose(shift, shift[:, :1].expand_as(shift), atol=1e-4), "one offset per state, for every action"
+    top = before.topk(2, dim=-1).values
+    clear = top[:, 0] - top[:, 1] > 1e-3  # an untrained network has near-ties that float rounding may swap
+    assert clear.any() and torch.equal(after.argmax(-1)[clear], before.argmax(-1)[clear]), "the greedy policy is unchanged"
+    taken_q = after.gather(-1, samples["action"][:, None]).squeeze(-1)
+    assert (taken_q - returns).square().mean().sqrt().item() == pytest.approx(fit["calibration/rms_after"], rel=1e-3)
