@@ -76,13 +76,12 @@ nav:
   - Results:
       - The shipped agent, ablations, Table 3: results.md
       - Paper-literal Table 3: table3_paper_literal.md
+      - Table 3 over all 345 categories: table3_all_categories.md
   - Evaluation: evaluation.md
   - Robot execution: robot.md
-  # >>> Pages still to come go here, each uncommented when its file exists in docs/:
   - Other arms: arms.md
   - Pen plotters: plotter.md
   - The 345-category classifier: classifier.md
-  # <<<
   - Data: data.md
   - Gymnasium: gymnasium.md
   - Browser app and JSON API: serve.md
