@@ -23,15 +23,17 @@ train:
   lr: 3.0e-3
   weight_decay: 5.0e-4
   log_interval: 100
-augment:                   # 360 drawings per category go further when no two passes see the same canvas
+# Partial drawings only: on the validation split they beat every augmentation together on finished
+# and on half-drawn sketches alike, and no augmentation on half-drawn ones (docs/classifier.md).
+augment:
   truncate_prob: 0.3
   stroke_prefix_prob: 0.5
-  max_shift: 4
+  max_shift: 0
   empty_prob: 0.01
-  stroke_dropout: 0.1
-  stroke_jitter: 2
-  max_scale: 0.15
-  max_rotation_deg: 10.0
+  stroke_dropout: 0.0
+  stroke_jitter: 0
+  max_scale: 0.0
+  max_rotation_deg: 0.0
 eval:
   batch_size: 512
   prefix_fraction: 0.5
