@@ -177,7 +177,7 @@ def test_calibration_moves_q_values_to_the_returns_and_keeps_every_ranking(sketc
     samples = episodes.reshape(-1)
     returns = monte_carlo_returns(episodes["next", "reward"].squeeze(-1), 0.9).reshape(-1)
     before = actor(samples.clone())["action_value"]
-    fit = calibrate_value_offset(actor.module[0].module, samples, returns, ridge=1e-3, action_key="action")
+    fit = calibrate_value_offset(actor.module[0].module, samples, returns, ridge=1e-3)
     after = actor(samples.clone())["action_value"]
     assert fit["calibration/rms_after"] < 0.5 * fit["calibration/rms_before"]
     shift = after - before

@@ -115,19 +115,26 @@ def _round_half_up(numerator: int, denominator: int) -> int:
     return (2 * numerator + denominator) // (2 * denominator)
 
 
-def densify_stroke(points: np.ndarray, max_step: int = MAX_STEP) -> np.ndarray:
-    """A stroke's integer points with every move cut to at most ``max_step`` pixels per axis.
+def _patch_moves(origin: np.ndarray, delta: np.ndarray, max_step: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every segment ``origin -> origin + delta`` (int64 ``[S, 2]``) cut as :func:`split_segment` cuts it,
+    all at once: the start ``[K, 2]`` and displacement ``[K, 2]`` of each patch-sized move, in order.
 
-    :func:`split_segment` applied to every segment at once, with the same integer arithmetic.
+    Move ``k`` of a segment cut into ``n`` goes from ``origin + round(delta (k - 1) / n)`` to
+    ``origin + round(delta k / n)`` (halves up), so a zero segment is one zero move.
     """
+    cuts = np.maximum(1, -(-np.abs(delta).max(axis=1, initial=0) // max_step))  # ceil, at least one move
+    segment = np.repeat(np.arange(len(delta)), cuts)
+    k = (np.arange(len(segment)) - np.repeat(np.cumsum(cuts) - cuts, cuts) + 1)[:, None]  # 1..n in a segment
+    n, d = cuts[segment, None], delta[segment]
+    before = (2 * d * (k - 1) + n) // (2 * n)
+    return origin[segment] + before, (2 * d * k + n) // (2 * n) - before
+
+
+def densify_stroke(points: np.ndarray, max_step: int = MAX_STEP) -> np.ndarray:
+    """A stroke's integer points with every move cut to at most ``max_step`` pixels per axis."""
     points = np.asarray(points, dtype=np.int64).reshape(-1, 2)
-    deltas = np.diff(points, axis=0)
-    cuts = np.maximum(1, -(-np.abs(deltas).max(axis=1, initial=0) // max_step))  # ceil, at least one move
-    segment = np.repeat(np.arange(len(deltas)), cuts)
-    step = np.arange(len(segment)) - np.repeat(np.cumsum(cuts) - cuts, cuts) + 1  # 1..n within each segment
-    n = cuts[segment, None]
-    moved = points[segment] + (2 * deltas[segment] * step[:, None] + n) // (2 * n)
-    return np.concatenate([points[:1], moved])
+    starts, moves = _patch_moves(points[:-1], np.diff(points, axis=0), max_step)
+    return np.concatenate([points[:1], starts + moves])
 
 
 def rasterize_strokes(
@@ -156,17 +163,10 @@ def rasterize_strokes(
     singles = np.array([len(stroke) == 1 for stroke in strokes])
     origin = np.concatenate([origin, points[np.searchsorted(stroke_of, np.flatnonzero(singles))]])
     delta = np.concatenate([delta, np.zeros((int(singles.sum()), 2), np.int64)])  # a dot: the zero move
-    # Move k of a segment cut into n goes from origin + round(delta (k-1) / n) to origin + round(delta k / n).
-    cuts = np.maximum(1, -(-np.abs(delta).max(axis=1, initial=0) // max_step))
-    segment = np.repeat(np.arange(len(delta)), cuts)
-    k = np.arange(len(segment)) - np.repeat(np.cumsum(cuts) - cuts, cuts) + 1
-    n, d = cuts[segment, None], delta[segment]
-    before = (2 * d * (k[:, None] - 1) + n) // (2 * n)
-    move = (2 * d * k[:, None] + n) // (2 * n) - before
+    starts, moves = _patch_moves(origin, delta, max_step)
     offsets, valid = (table.numpy() for table in stamp_table(2 * max_step + 1, thickness))
-    index = (move[:, 1] + max_step) * (2 * max_step + 1) + (move[:, 0] + max_step)
-    pixels = (origin[segment] + before)[:, None, :] + offsets[index]
-    pixels = pixels[valid[index]]
+    index = encode_action(moves[:, 0], moves[:, 1], 0, 2 * max_step + 1)
+    pixels = (starts[:, None, :] + offsets[index])[valid[index]]
     inside = np.all((pixels >= 0) & (pixels < canvas_size), axis=1)
     canvas[pixels[inside, 1], pixels[inside, 0]] = 1
     return canvas

@@ -519,10 +519,11 @@ def run_classifier_training(cfg: DictConfig, run_dir: str | Path) -> Path:
     record = record_metrics(metrics)
     save_classifier(checkpoint, model.cpu(), categories, config=config, metrics=record)
     checkpoint.with_suffix(".json").write_text(json.dumps({**provenance, "config": config, "metrics": record}, indent=2))
+    validation_figures = (f"; validation top-1 {validation['accuracy']:.3f} top-3 {validation['top3_accuracy']:.3f}"
+                          if validation else "")
     print(
         f"classifier: {len(categories)} categories, test top-1 {test['accuracy']:.3f} top-3 {test['top3_accuracy']:.3f} "
         f"(chance {test['chance']:.3f}), prefix top-1 {test['prefix_accuracy']:.3f}, "
-        f"mean Theta {test['mean_theta']:.3f}; validation top-1 {validation['accuracy'] if validation else float('nan'):.3f} "
-        f"top-3 {validation['top3_accuracy'] if validation else float('nan'):.3f}, {train_seconds:.0f} s training -> {checkpoint}"
+        f"mean Theta {test['mean_theta']:.3f}{validation_figures}, {train_seconds:.0f} s training -> {checkpoint}"
     )
     return checkpoint

@@ -93,11 +93,11 @@ def large_margin_loss(q_values: torch.Tensor, expert_action: torch.Tensor, margi
 
 @torch.no_grad()
 def calibrate_value_offset(network, samples: TensorDictBase, returns: torch.Tensor, ridge: float,
-                           action_key: str = "expert_action", chunk: int = 1024) -> dict[str, float]:
+                           chunk: int = 1024) -> dict[str, float]:
     """Fit and apply the per-state offset of the module docstring; returns the fit's RMS error before and after.
 
     ``network`` is the actor's :class:`~torchrl_sketch.models.SketchQNetwork`; ``samples`` hold its
-    observation keys and ``action_key``, the action taken; ``returns`` are the returns that followed.
+    observation keys and ``"action"``, the action taken; ``returns`` are the returns that followed.
     """
     from torchrl_sketch.models.qnet import OBSERVATION_KEYS
 
@@ -109,7 +109,7 @@ def calibrate_value_offset(network, samples: TensorDictBase, returns: torch.Tens
         with torch.autocast(streams[0].device.type, dtype=torch.bfloat16, enabled=network.bf16):
             hidden = qnet.hidden(*streams).float()
         features.append(hidden)
-        taken_q.append(last(hidden).gather(-1, part[action_key].reshape(-1, 1)).squeeze(-1))
+        taken_q.append(last(hidden).gather(-1, part["action"].reshape(-1, 1)).squeeze(-1))
     hidden, taken_q = torch.cat(features), torch.cat(taken_q)
     design = torch.cat([hidden, torch.ones_like(hidden[:, :1])], dim=1)
     residual = returns.to(design) - taken_q

@@ -206,8 +206,7 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
                 actor.train()
             returns = monte_carlo_returns(episodes["next", "reward"].squeeze(-1), float(dqn.gamma)).reshape(-1)
             log_metrics(logger, calibrate_value_offset(actor.module[0].module, episodes.reshape(-1), returns,
-                                                       float(dqn.calibration.ridge),
-                                                       action_key="expert_action" if to_expert else "action"), 0)
+                                                       float(dqn.calibration.ridge)), 0)
         target_updater.step()
     eval_references = evaluation_references(cfg, int(dqn.eval.sketches_per_category)).to(device)
 
