@@ -16,6 +16,7 @@ from torchrl_sketch.runs import load_checkpoint
 from torchrl_sketch.training.dagger import AggregatedDataset, dagger_rollout
 from torchrl_sketch.training.dqfd import (
     DQfDLoss,
+    StateValue,
     calibrate_value_offset,
     large_margin_loss,
     large_margin_terms,
@@ -87,7 +88,7 @@ def test_margin_loss_and_n_step_target_match_a_hand_computation(sketches):
     actor = make_qvalue_actor()
     gamma, n_steps, margin = 0.9, 3, 0.8
     loss_module = DQfDLoss(actor, gamma=gamma, n_steps=n_steps, margin=margin, loss_function="l2",
-                           action_space=env.action_spec)
+                           action_space=env.action_spec, td_weight=1.0)
     with torch.no_grad():
         loss_module.target_value_network_params.apply(lambda p: p.add_(0.05 * torch.randn_like(p)))
 
@@ -122,6 +123,11 @@ def test_margin_loss_and_n_step_target_match_a_hand_computation(sketches):
     assert out["loss_td"].item() == pytest.approx(td_loss.item(), rel=1e-4)
     assert out["loss_margin"].item() == pytest.approx(weighted.item(), rel=1e-4)
     assert out["loss"].item() == pytest.approx(td_loss.item() + weighted.item(), rel=1e-4)
+    loss_module.td_weight = 0.25  # dqn.td_weight scales the TD term only; loss_td is reported unweighted
+    scaled = loss_module(td)
+    assert scaled["loss_td"].item() == pytest.approx(td_loss.item(), rel=1e-4)
+    assert scaled["loss"].item() == pytest.approx(0.25 * td_loss.item() + weighted.item(), rel=1e-4)
+    loss_module.td_weight = 1.0
 
     # Zero weight on every non-demonstration sample: their Q-values get no margin gradient at all.
     td["expert_action"] = torch.tensor([3, -1, 150, -1])
@@ -135,6 +141,45 @@ def test_margin_loss_and_n_step_target_match_a_hand_computation(sketches):
     leading = torch.zeros(1, 5)
     leading[0, 2] = margin
     assert large_margin_loss(leading, torch.tensor([2]), margin).item() == 0.0, "a lead of the margin costs nothing"
+
+
+def test_state_value_enters_the_td_error_and_leaves_the_greedy_action_alone(sketches):
+    """V(s) is added to the taken action's Q and (its target copy) to the bootstrap; at zero it changes nothing."""
+    references, _ = sketches
+    torch.manual_seed(0)
+    env = SketchEnv(references, 4, pixel_strokes=30, total_strokes=30, seed=0)
+    qnet = QNetwork(remaining_ink=True, time_features=True, total_strokes=30, pixel_strokes=30)
+    actor = make_qvalue_actor(qnet)
+    gamma = 0.9
+    state_value = StateValue(qnet.options, hidden=16)
+    plain = DQfDLoss(actor, gamma=gamma, n_steps=1, margin=0.8, loss_function="l2", action_space=env.action_spec,
+                     td_weight=1.0)
+    with_value = DQfDLoss(actor, gamma=gamma, n_steps=1, margin=0.8, loss_function="l2", action_space=env.action_spec,
+                          td_weight=1.0, state_value=state_value)
+    td = env.reset()
+    td["action"] = torch.tensor([3, 130, 200, 60])
+    td = env.step(td)
+    td["next", "reward"] = torch.tensor([[1.0], [-0.5], [0.25], [2.0]])
+    assert with_value(td)["loss_td"].item() == pytest.approx(plain(td)["loss_td"].item(), rel=1e-6), "V starts at 0"
+
+    with torch.no_grad():
+        state_value.head[-1].bias.fill_(2.0)   # online V = 2 everywhere, target V still 0
+    with torch.no_grad():
+        q = actor(td.clone())["action_value"]
+        q_online_next = actor(td["next"].clone())["action_value"]
+        with with_value.target_value_network_params.to_module(actor):
+            q_target_next = actor(td["next"].clone())["action_value"]
+    chosen = q.gather(-1, td["action"][:, None]).squeeze(-1) + 2.0
+    bootstrap = q_target_next.gather(-1, q_online_next.argmax(-1, keepdim=True)).squeeze(-1)
+    alive = (~td["next", "terminated"].squeeze(-1)).float()
+    target = td["next", "reward"].squeeze(-1) + gamma * alive * bootstrap
+    assert with_value(td)["loss_td"].item() == pytest.approx((chosen - target).square().mean().item(), rel=1e-4)
+    with_value.sync_state_value()  # now the bootstrap carries V = 2 too
+    target = td["next", "reward"].squeeze(-1) + gamma * alive * (bootstrap + 2.0)
+    assert with_value(td)["loss_td"].item() == pytest.approx((chosen - target).square().mean().item(), rel=1e-4)
+    assert not any(p.requires_grad for p in with_value.target_state_value.parameters())
+    # V is no part of the agent: the actor's greedy actions are those of the Q-network alone.
+    assert torch.equal(actor(td.clone())["action"], q.argmax(-1))
 
 
 def test_monte_carlo_returns_discount_to_the_episode_end():

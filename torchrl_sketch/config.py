@@ -105,6 +105,7 @@ class ModelConfig:
     remaining_ink: bool = MISSING
     coordinates: bool = MISSING
     time_features: bool = MISSING
+    avoid_revisits: bool = MISSING
     compile: bool = MISSING
 
 
@@ -225,6 +226,15 @@ class CalibrationConfig:
 
 
 @dataclass
+class StateValueConfig:
+    enabled: bool = MISSING
+    hidden: int = MISSING
+    lr: float = MISSING
+    fit_steps: int = MISSING
+    fit_lr: float = MISSING
+
+
+@dataclass
 class DQNEvalConfig:
     interval: int = MISSING
     sketches_per_category: int = MISSING
@@ -243,11 +253,13 @@ class DQNConfig:
     target_update: int = MISSING
     warmup_frames: int = MISSING
     loss_function: LossFunction = MISSING
+    td_weight: float = MISSING
     updates_per_batch: int = MISSING
     n_steps: int = MISSING
     margin: MarginConfig = MISSING
     demonstrations: DemonstrationsConfig = MISSING
     calibration: CalibrationConfig = MISSING
+    state_value: StateValueConfig = MISSING
     checkpoint_interval: int = MISSING
     eval: DQNEvalConfig = MISSING
 
@@ -464,7 +476,8 @@ POSITIVE = (
     "threads", "data.train_size", "data.canvas_size", "env.total_strokes", "env.similarity_scale",
     "env.slow_threshold", "dqn.total_strokes", "dqn.max_total_strokes", "dqn.buffer_size", "dqn.batch_size",
     "dqn.target_update", "dqn.updates_per_batch", "dqn.checkpoint_interval", "dqn.n_steps", "dqn.eval.interval",
-    "dqn.eval.sketches_per_category", "dqn.demonstrations.episodes", "optim.lr",
+    "dqn.eval.sketches_per_category", "dqn.demonstrations.episodes", "optim.lr", "dqn.state_value.hidden", "dqn.state_value.lr",
+    "dqn.state_value.fit_lr",
     "pretrain.epochs", "pretrain.batch_size", "pretrain.lr", "pretrain.lr_end", "pretrain.max_strokes", "pretrain.total_strokes",
     "pretrain.references_per_refresh", "pretrain.refresh_every", "pretrain.log_interval",
     "pretrain.checkpoint_interval", "pretrain.eval.interval", "pretrain.eval.heldout_references",
@@ -480,7 +493,7 @@ POSITIVE = (
     "jobs.keep",
 )
 NON_NEGATIVE = (
-    "data.margin", "dqn.warmup_frames", "dqn.margin.weight", "dqn.margin.agent_weight",
+    "data.margin", "dqn.warmup_frames", "dqn.td_weight", "dqn.state_value.fit_steps", "dqn.margin.weight", "dqn.margin.agent_weight",
     "dqn.margin.agent_weight_end", "dqn.margin.margin", "dqn.calibration.ridge",
     "env.step_penalty", "env.pixel_strokes", "dqn.pixel_strokes", "collector.init_random_frames",
     "collector.num_workers", "classifier.train.weight_decay", "classifier.augment.max_shift",

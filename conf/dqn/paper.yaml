@@ -13,6 +13,7 @@ batch_size: 128
 target_update: 10000        # hard target update every 10e3 strokes (environment steps), the paper's unit
 warmup_frames: 0            # transitions collected before the first update (the paper gives none)
 loss_function: l2           # mean squared TD error
+td_weight: 1.0              # weight of the TD error in the loss (the paper: TD alone)
 updates_per_batch: 128      # gradient updates per collector batch: one update per collected transition
 checkpoint_interval: 2000   # gradient updates between atomic checkpoints
 eval:                       # greedy redraws of evaluation sketches during training (the learning curve)
@@ -34,3 +35,9 @@ calibration:                # before TD: every Q-value of a state shifted by one
   source: expert            # expert: the expert's, for its action on its demonstrations; agent: the greedy
                             # agent's, for its own action on its own episodes (the returns TD then sees)
   ridge: 1.0                # ridge penalty of that least-squares fit
+state_value:                # a separate V(s) added to every Q-value in the TD error only (dqfd.StateValue):
+  enabled: false            # it learns the per-state part of TD's error, so the Q-network's ranking moves
+  hidden: 256               # only where actions' returns differ; the agent is the Q-network alone
+  lr: 1.0e-4                # V's learning rate (the Q-network keeps optim.lr)
+  fit_steps: 0              # before TD: Adam steps regressing V + Q(s, a) on the Monte-Carlo returns of the
+  fit_lr: 1.0e-3            # greedy agent's own episodes (and the demonstrations), at this learning rate

@@ -115,7 +115,7 @@ def _double_dqn(sample: TensorDict, qnet_factory, bf16: bool, gamma: float, n_st
         loss_module.make_value_estimator(gamma=gamma)
     else:
         loss_module = DQfDLoss(actor, gamma=gamma, n_steps=n_steps, margin=margin, loss_function="l2",
-                               action_space="categorical")
+                               action_space="categorical", td_weight=1.0)
         if margin_weight:
             sample = sample.clone(False).set("margin_weight", torch.full(sample.shape, float(margin_weight)))
     opt = _optimiser(loss_module.parameters(), 1e-6)

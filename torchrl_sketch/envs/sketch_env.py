@@ -41,7 +41,10 @@ class SketchEnv(EnvBase):
     horizon is part of the state), ``"category"`` int64 ``[1]``, ``"reference_id"`` int64 ``[1]`` (the
     row of ``references`` being drawn, for policies that know the references, such as the expert; a
     different key from the reset input ``"reference_index"``, so partial resets still draw anew),
-    ``"similarity"`` float32 ``[1]``, plus
+    ``"similarity"`` float32 ``[1]``, ``"action_mask"`` bool ``[NUM_ACTIONS]`` (False for a pen-up move
+    to a position the pen has stood on since the canvas last changed: a pen-up move changes nothing, so
+    a policy that makes one goes round in a cycle; every pen-down move stays True; see
+    :attr:`visited`), plus
     every reference key named in ``carry_keys`` (e.g. ``"expert_actions"``, see
     :mod:`torchrl_sketch.training.expert`). :func:`torchrl_sketch.envs.observation.expand_observation`
     turns them into the paper's global and local streams.
@@ -120,6 +123,16 @@ class SketchEnv(EnvBase):
         self.set_seed(int(torch.empty((), dtype=torch.int64).random_()) if seed is None else seed)
         self._allocate_state()
 
+    @property
+    def visited(self) -> torch.Tensor:
+        """bool ``[B, M * M]``: the positions (``y * M + x``) the pen has stood on since the canvas last changed.
+
+        Reset to the start position at every reset and to the pen's position whenever a move inks a new
+        pixel. ``"action_mask"`` is False for the pen-up moves that land on one of them. A greedy policy
+        that follows the mask cannot fall into a pen-up cycle: every pen-up move reaches a new position.
+        """
+        return self._state.visited
+
     # ------------------------------------------------------------------------------------ setup
     def _build_tables(self) -> None:
         """Lookup tables of the hot path, so a step is a short, fixed chain of gathers on ``[B, K]`` tensors.
@@ -155,6 +168,8 @@ class SketchEnv(EnvBase):
         slow = (delta.abs() < self.slow_threshold).all(1)
         self._slow_penalty = (torch.cat([slow, slow]) * torch.tensor(self.step_penalty, dtype=torch.float32)).to(self.device)
         self._pixel_reward_scale = -self.similarity_scale / (size * size)
+        self._pen_up_delta = delta.to(self.device)
+        self._pen_down_allowed = torch.ones(1, patch * patch, dtype=torch.bool, device=self.device)
 
     def _make_specs(self) -> None:
         batch, size = self.batch_size, self.canvas_size
@@ -168,6 +183,7 @@ class SketchEnv(EnvBase):
             "category": Unbounded((*batch, 1), dtype=torch.int64, device=self.device),
             "reference_id": Bounded(0, len(self.references) - 1, (*batch, 1), dtype=torch.int64, device=self.device),
             "similarity": Unbounded((*batch, 1), dtype=torch.float32, device=self.device),
+            "action_mask": Binary(self.NUM_ACTIONS, (*batch, self.NUM_ACTIONS), dtype=torch.bool, device=self.device),
         }
         for key in self.carry_keys:
             value = self.references[key]
@@ -195,6 +211,7 @@ class SketchEnv(EnvBase):
         state.category = torch.zeros(num_envs, 1, dtype=torch.int64, device=device)
         state.error = torch.zeros(num_envs, 1, dtype=torch.int64, device=device)
         state.ink = torch.ones(num_envs, 1, dtype=torch.float32, device=device)
+        state.visited = torch.zeros(num_envs, self.canvas_size * self.canvas_size, dtype=torch.bool, device=device)
         state.carried = {key: self.references[key][state.reference_index] for key in self.carry_keys}
 
     def _set_seed(self, seed: int | None) -> None:
@@ -240,6 +257,7 @@ class SketchEnv(EnvBase):
         state.category = references["category"][index].unsqueeze(1)
         state.ink = self._reference_ink[index].unsqueeze(1)
         state.error = torch.where(column, self._reference_bits[index].unsqueeze(1), state.error)
+        state.visited = torch.where(column, False, state.visited).scatter(1, self._pen_cell(state.pen), True)
         state.carried = {key: references[key][index] for key in self.carry_keys}
         false = torch.zeros(num_envs, 1, dtype=torch.bool, device=self.device)
         return self._observation({"done": false, "terminated": false.clone(), "truncated": false.clone()})
@@ -272,6 +290,8 @@ class SketchEnv(EnvBase):
         delta = torch.sub(new_ink.count_nonzero(1), new_on_reference.count_nonzero(1), alpha=2)
         state.canvas = state.canvas.scatter_add(1, byte, new_ink)
         state.error = state.error + delta.unsqueeze(1)
+        changed = new_ink.any(1, keepdim=True)
+        state.visited = torch.where(changed, False, state.visited).scatter(1, self._pen_cell(new), True)
         state.pen = new
         state.pen_down = (made_action >= self.NUM_ACTIONS // 2).unsqueeze(1)
         step = state.step_count
@@ -294,6 +314,17 @@ class SketchEnv(EnvBase):
                 reward = torch.where(classifier_phase, theta, reward)
         return reward.to(torch.float32)
 
+    def _pen_cell(self, pen: torch.Tensor) -> torch.Tensor:
+        """``y * M + x`` of pen positions ``[B, 2]``, as ``[B, 1]``."""
+        return (pen[:, 1:] * self.canvas_size + pen[:, :1])
+
+    def action_mask(self) -> torch.Tensor:
+        """The ``"action_mask"`` observation of the current state, bool ``[B, NUM_ACTIONS]`` (:attr:`visited`)."""
+        state = self._state
+        target = (state.pen.unsqueeze(1) + self._pen_up_delta).clamp(0, self.canvas_size - 1)
+        revisits = state.visited.gather(1, target[..., 1] * self.canvas_size + target[..., 0])
+        return torch.cat([~revisits, self._pen_down_allowed.expand(len(revisits), -1)], dim=1)
+
     def _observation(self, extra: dict[str, torch.Tensor]) -> TensorDict:
         """The output TensorDict; its tensors are fresh or never modified again, so safe to keep."""
         state = self._state
@@ -306,6 +337,7 @@ class SketchEnv(EnvBase):
             "category": state.category,
             "reference_id": state.reference_index.unsqueeze(1),
             "similarity": state.similarity,
+            "action_mask": self.action_mask(),
             **state.carried,
             **extra,
         }
@@ -332,6 +364,7 @@ class EpisodeState:
         "category",
         "error",
         "ink",
+        "visited",
         "carried",
     )
 

@@ -40,6 +40,7 @@ from torchrl_sketch.data import (
 from torchrl_sketch.envs import Episodes, run_episodes
 from torchrl_sketch.evaluation import figures, table3
 from torchrl_sketch.models import load_agent
+from torchrl_sketch.models.qnet import avoids_revisits
 from torchrl_sketch.models.classifier import ClassifierReward, load_classifier
 from torchrl_sketch.runs import load_checkpoint, write_json_atomic
 from torchrl_sketch.training.common import make_expert
@@ -106,7 +107,7 @@ def evaluate_agent(
     """Evaluate the agent of ``checkpoint``, write Table 3 and Fig. 5 into ``out_dir``, return the means.
 
     ``classifier`` provides ``Theta`` (``None``: the classifier-phase reward is NaN); ``pretrained``
-    is the agent before Double-DQN (``None``: its column is NaN). Reads ``cfg.data``, ``cfg.env``,
+    is the agent before Double-DQN, acting with the agent's revisit mask (``None``: its column is NaN). Reads ``cfg.data``, ``cfg.env``,
     ``cfg.dqn.pixel_strokes`` / ``total_strokes``, ``cfg.eval``, ``cfg.device`` and ``cfg.seed``.
     """
     out_dir = Path(out_dir)
@@ -121,9 +122,12 @@ def evaluate_agent(
     theta = KnownCategoryTheta(classifier, categories, device)
     env = instantiate(cfg.env, references=references, theta=theta, batch_size=len(drawings), device=device)
 
-    agent = run_episodes(env, load_agent(checkpoint, device))
+    agent_actor = load_agent(checkpoint, device)
+    agent = run_episodes(env, agent_actor)
     expert = run_episodes(env, expert_policy(make_expert(cfg, references, drawings)))
-    before = run_episodes(env, load_agent(pretrained, device)) if pretrained is not None else None
+    # The network before Double-DQN, acting as the agent acts (with or without the revisit mask).
+    before = (run_episodes(env, load_agent(pretrained, device, avoid_revisits=avoids_revisits(agent_actor)))
+              if pretrained is not None else None)
 
     sketches = _sketch_records(drawings, agent, expert, before)
     trained_on = trained.get("categories") or list(cfg.data.train_categories)

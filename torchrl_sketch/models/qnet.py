@@ -118,14 +118,18 @@ class QNetwork(nn.Module):
 
     def expand(self, td, dtype: torch.dtype = torch.float32) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """The network's three inputs from compact observations (``OBSERVATION_KEYS``, batch ``[B]``)."""
-        options = self.options
-        global_stream, local = expand_observation(
-            td, options["canvas_size"], options["patch_size"], options["local_reference"], options["remaining_ink"],
-            options["coordinates"], dtype,
-        )
-        time = (time_features(td.get("step_count"), options["total_strokes"], options["pixel_strokes"])
-                if options["time_features"] else None)
-        return global_stream, local, time
+        return expand_streams(self.options, td, dtype)
+
+
+def expand_streams(options: dict, td, dtype: torch.dtype = torch.float32) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+    """Global stream, local patch and time features (or None) of a network built with :attr:`QNetwork.options`."""
+    global_stream, local = expand_observation(
+        td, options["canvas_size"], options["patch_size"], options["local_reference"], options["remaining_ink"],
+        options["coordinates"], dtype,
+    )
+    time = (time_features(td.get("step_count"), options["total_strokes"], options["pixel_strokes"])
+            if options["time_features"] else None)
+    return global_stream, local, time
 
 
 def make_qnetwork(model_cfg, env_cfg) -> QNetwork:
@@ -177,30 +181,48 @@ class SketchQNetwork(nn.Module):
 
 
 def make_qvalue_actor(
-    qnet: QNetwork | None = None, device: torch.device | str = "cpu", bf16: bool = False, compile: bool = False
+    qnet: QNetwork | None = None, device: torch.device | str = "cpu", bf16: bool = False, compile: bool = False,
+    avoid_revisits: bool = False,
 ) -> QValueActor:
     """Greedy TorchRL actor over the 242 actions.
 
     Reads ``OBSERVATION_KEYS`` and writes ``"action_value"`` [.., 242], ``"action"`` (int64, the argmax)
     and ``"chosen_action_value"``. Wrap it with ``EGreedyModule`` for exploration; pass it to
     ``DQNLoss`` as the value network. ``qnet`` defaults to a freshly initialised :class:`QNetwork`.
+    ``avoid_revisits``: the argmax also reads the environment's ``"action_mask"`` and never takes a
+    pen-up move back to where the pen has stood since the canvas last changed
+    (:attr:`torchrl_sketch.envs.SketchEnv.visited`), so the greedy agent cannot cycle without drawing.
     """
     qnet = QNetwork() if qnet is None else qnet
-    module = SketchQNetwork(qnet, bf16=bf16, compile=compile).to(device)
+    return qvalue_actor_of(SketchQNetwork(qnet, bf16=bf16, compile=compile).to(device), avoid_revisits)
+
+
+def qvalue_actor_of(network: SketchQNetwork, avoid_revisits: bool) -> QValueActor:
+    """The greedy actor of :func:`make_qvalue_actor` around an existing network (its parameters shared)."""
+    device = network.qnet.output_network[-1].weight.device
     return QValueActor(
-        module,
+        network,
         in_keys=list(OBSERVATION_KEYS),
-        spec=Categorical(qnet.output_network[-1].out_features, device=device),
+        spec=Categorical(network.qnet.output_network[-1].out_features, device=device),
         action_space="categorical",
+        action_mask_key="action_mask" if avoid_revisits else None,
     )
 
 
+def avoids_revisits(actor: QValueActor) -> bool:
+    """Whether the actor's argmax follows the environment's ``"action_mask"`` (:func:`make_qvalue_actor`)."""
+    return actor.module[-1].action_mask_key is not None
+
+
 def agent_state(actor: QValueActor) -> dict:
-    """What an agent checkpoint holds of the network: its weights and the options that rebuild it."""
-    return {"actor": actor.state_dict(), "network": dict(actor.module[0].module.qnet.options)}
+    """What an agent checkpoint holds of the actor: its weights, the options that rebuild the network,
+    and whether it avoids revisits."""
+    return {"actor": actor.state_dict(), "network": dict(actor.module[0].module.qnet.options),
+            "avoid_revisits": avoids_revisits(actor)}
 
 
-def load_agent(path: str | Path, device: torch.device | str = "cpu", bf16: bool = False, compile: bool = False) -> QValueActor:
+def load_agent(path: str | Path, device: torch.device | str = "cpu", bf16: bool = False, compile: bool = False,
+               avoid_revisits: bool | None = None) -> QValueActor:
     """The greedy Q-value actor of an agent or pre-training checkpoint.
 
     Agent checkpoints (Double-DQN) hold the actor's state dict under ``"actor"``; pre-training
@@ -221,10 +243,12 @@ def load_agent(path: str | Path, device: torch.device | str = "cpu", bf16: bool 
         local_weight = next(value for key, value in weights.items() if key.endswith("local_network.0.weight"))
         options = dict(hidden_activation=bool(legacy.get("hidden_activation", True)), local_reference=local_weight.shape[1] == 2)
     qnet = QNetwork(**options)
+    if avoid_revisits is None:
+        avoid_revisits = bool(checkpoint.get("avoid_revisits", False))
     if "actor" in checkpoint:
-        actor = make_qvalue_actor(qnet, device=device, bf16=bf16, compile=compile)
+        actor = make_qvalue_actor(qnet, device=device, bf16=bf16, compile=compile, avoid_revisits=avoid_revisits)
         actor.load_state_dict(checkpoint["actor"])
     else:
         qnet.load_state_dict(checkpoint["qnet"])
-        actor = make_qvalue_actor(qnet, device=device, bf16=bf16, compile=compile)
+        actor = make_qvalue_actor(qnet, device=device, bf16=bf16, compile=compile, avoid_revisits=avoid_revisits)
     return actor.eval()

@@ -18,13 +18,22 @@ supervised signal during TD learning:
   (``dqn.calibration.source=agent``) ``Q(s, a)`` of the greedy agent's own action its own return,
   so that TD's first targets are not systematically below the values they correct. Adding ``u``
   to every row of the last layer's weights and ``c`` to its biases is that offset, so the greedy
-  policy the pre-training learnt is exactly the one Double-DQN starts from.
+  policy the pre-training learnt is exactly the one Double-DQN starts from;
+* :class:`StateValue`: a separate state-value network ``V(s)`` added to every Q-value inside the TD
+  error only (``dqn.state_value``). TD's targets differ from the pre-trained values mostly by a
+  per-state amount (how much ink is left, how the episode will go); through one network that error
+  is learnt by all 242 outputs at once and re-ranks actions on the way. ``V`` has its own weights
+  and learning rate and absorbs it, so the Q-network's outputs move where one action's return
+  differs from another's. ``V`` never changes the argmax, so the agent is the Q-network alone.
 """
 
 from __future__ import annotations
 
+import copy
+
 import torch
 from tensordict import TensorDict, TensorDictBase
+from torch import nn
 from torchrl.envs.utils import step_mdp
 from torchrl.objectives import DQNLoss
 from torchrl.objectives.utils import distance_loss
@@ -37,16 +46,28 @@ class DQfDLoss(DQNLoss):
     ``("next", "reward")`` is the discounted sum of ``n_steps`` rewards and ``"next"`` the state
     ``n_steps`` later, so the target is ``r + gamma**n_steps * (1 - terminated) * Q_target(s', argmax_a Q(s', a))``.
     The margin term is ``mean_i w_i J_E(s_i)`` with ``w_i`` the sample's ``"margin_weight"`` (no
-    key: no margin term). With ``n_steps=1`` and no margin this is exactly ``DQNLoss(double_dqn=True)``.
-    Returns ``"loss"`` (what to minimise), ``"loss_td"`` and ``"loss_margin"``.
+    key: no margin term); the TD term is weighted by ``td_weight``. With ``n_steps=1``, ``td_weight=1``
+    and no margin this is exactly ``DQNLoss(double_dqn=True)``. Returns ``"loss"`` (what to minimise),
+    ``"loss_td"`` (unweighted) and ``"loss_margin"``.
     """
 
     def __init__(self, value_network, *, gamma: float, n_steps: int, margin: float, loss_function: str,
-                 action_space) -> None:
+                 action_space, td_weight: float, state_value: StateValue | None = None,
+                 mask_next_actions: bool = False) -> None:
         super().__init__(value_network, loss_function=loss_function, delay_value=True, double_dqn=True,
                          action_space=action_space)
         self.bootstrap_discount = float(gamma) ** int(n_steps)
         self.margin = float(margin)
+        self.td_weight = float(td_weight)
+        self.mask_next_actions = bool(mask_next_actions)
+        self.state_value = state_value
+        self.target_state_value = None if state_value is None else copy.deepcopy(state_value).requires_grad_(False)
+
+    @torch.no_grad()
+    def sync_state_value(self) -> None:
+        """Copy ``V``'s weights to its target copy (at every target-network sync)."""
+        if self.state_value is not None:
+            self.target_state_value.load_state_dict(self.state_value.state_dict())
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         current = tensordict.clone(False)
@@ -54,19 +75,26 @@ class DQfDLoss(DQNLoss):
             self.value_network(current)
         q_values = current.get("action_value")
         chosen = q_values.gather(-1, tensordict.get("action").unsqueeze(-1)).squeeze(-1)
+        if self.state_value is not None:
+            chosen = chosen + self.state_value(tensordict)
         with torch.no_grad():
             following = step_mdp(current, keep_other=False)
             with self.value_network_params.data.to_module(self.value_network, preserve_module_state=False):
-                next_action = self.value_network(following.clone(False)).get("action")
+                online_next = self.value_network(following.clone(False)).get("action_value")
+            if self.mask_next_actions:  # the agent's argmax skips the moves "action_mask" rules out
+                online_next = online_next.masked_fill(~following.get("action_mask"), -float("inf"))
+            next_action = online_next.argmax(-1)
             with self.target_value_network_params.to_module(self.value_network, preserve_module_state=False):
                 next_q = self.value_network(following).get("action_value")
             next_value = next_q.gather(-1, next_action.unsqueeze(-1)).squeeze(-1)
+            if self.state_value is not None:
+                next_value = next_value + self.target_state_value(following)
             reward = tensordict.get(("next", "reward")).squeeze(-1)
             alive = 1.0 - tensordict.get(("next", "terminated")).squeeze(-1).float()
             target = reward + self.bootstrap_discount * alive * next_value
         loss_td = distance_loss(chosen, target, self.loss_function).mean()
         out = {"loss_td": loss_td.detach()}
-        loss = loss_td
+        loss = self.td_weight * loss_td
         weights = tensordict.get("margin_weight", None)
         if weights is not None:
             margin = (weights * large_margin_terms(q_values, tensordict.get("expert_action"), self.margin)).mean()
@@ -74,6 +102,74 @@ class DQfDLoss(DQNLoss):
             loss = loss + margin
         out["loss"] = loss
         return TensorDict(out)
+
+
+class StateValue(nn.Module):
+    """``V(s)``, float32 ``[B]``, from the global stream and time features of the Q-network's inputs.
+
+    Two convolutions of the global stream (Table 1's first two layer shapes, narrower), then FC
+    ``hidden`` beside the time features, then one output initialised to zero: at the first TD step
+    ``V = 0`` and the loss is exactly the one without it. ``network_options`` are the Q-network's
+    :attr:`~torchrl_sketch.models.qnet.QNetwork.options`, so ``V`` sees what the agent sees.
+    """
+
+    def __init__(self, network_options: dict, hidden: int) -> None:
+        from torchrl_sketch.envs.observation import stream_channels
+
+        super().__init__()
+        self.network_options = dict(network_options)
+        options = self.network_options
+        global_channels, _ = stream_channels(options["local_reference"], options["remaining_ink"], options["coordinates"])
+        self.convolutions = nn.Sequential(
+            nn.Conv2d(global_channels, 16, kernel_size=8, stride=4), nn.ReLU(),
+            nn.Conv2d(16, 32, kernel_size=4, stride=2), nn.ReLU(), nn.Flatten(),
+        )
+        side = ((options["canvas_size"] - 8) // 4 + 1 - 4) // 2 + 1
+        inputs = 32 * side * side + 2 * bool(options["time_features"])
+        self.head = nn.Sequential(nn.Linear(inputs, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+        nn.init.zeros_(self.head[-1].weight)
+        nn.init.zeros_(self.head[-1].bias)
+
+    def forward(self, tensordict: TensorDictBase) -> torch.Tensor:
+        from torchrl_sketch.models.qnet import OBSERVATION_KEYS, expand_streams
+
+        observation = {key: tensordict.get(key) for key in OBSERVATION_KEYS}
+        global_stream, _, time = expand_streams(self.network_options, observation)
+        features = [self.convolutions(global_stream)]
+        if time is not None:
+            features.append(time.to(features[0].dtype))
+        return self.head(torch.cat(features, dim=-1)).squeeze(-1)
+
+
+def fit_state_value(state_value: StateValue, actor, samples: TensorDictBase, returns: torch.Tensor, *, steps: int,
+                    batch_size: int, lr: float, generator: torch.Generator, chunk: int = 1024) -> dict[str, float]:
+    """Regress ``V(s)`` on ``G - Q(s, a)`` (the Q-network fixed) before the first TD step.
+
+    ``samples`` hold the observation keys and ``"action"``, the action taken; ``returns`` the
+    Monte-Carlo returns ``G`` that followed. Afterwards ``V(s) + Q(s, a)`` matches the returns, so
+    TD's first targets agree with the values they correct instead of pulling every Q-value of a
+    state the same way. Returns the RMS of ``G - V - Q`` before and after.
+    """
+    with torch.no_grad():
+        taken = torch.cat([actor(samples[start : start + chunk].clone(False))["action_value"]
+                           .gather(-1, samples[start : start + chunk]["action"].reshape(-1, 1)).squeeze(-1)
+                           for start in range(0, len(samples), chunk)])
+    residual = returns.to(taken) - taken
+
+    def rms() -> float:
+        with torch.no_grad():
+            values = torch.cat([state_value(samples[start : start + chunk]) for start in range(0, len(samples), chunk)])
+        return float((residual - values).square().mean().sqrt())
+
+    before = rms()
+    optimizer = torch.optim.Adam(state_value.parameters(), lr=lr)
+    for _ in range(steps):
+        index = torch.randint(len(samples), (batch_size,), generator=generator)
+        loss = (state_value(samples[index]) - residual[index]).square().mean()
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+    return {"state_value/rms_before": before, "state_value/rms_after": rms()}
 
 
 def large_margin_terms(q_values: torch.Tensor, expert_action: torch.Tensor, margin: float) -> torch.Tensor:

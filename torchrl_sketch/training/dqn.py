@@ -16,7 +16,9 @@ large-margin loss on the expert's action for those demonstrations (``margin.weig
 over training, for the agent's own transitions labelled by the closed-loop expert as they are
 collected (``margin.agent_weight`` -> ``margin.agent_weight_end``), and a calibration of the Q-head
 to the expert's (or the greedy agent's own) Monte-Carlo returns before the first TD step that leaves
-the greedy policy unchanged (``calibration.enabled``, ``calibration.source``).
+the greedy policy unchanged (``calibration.enabled``, ``calibration.source``), a TD weight beside
+the margin's (``td_weight``), and a separate state-value network inside the TD error that absorbs
+the per-state part of it (``state_value``).
 
 Checkpoints are atomic and carry everything needed to resume with the same step count; every
 ``eval.interval`` strokes the greedy agent redraws the validation sketches (``eval/similarity``),
@@ -43,7 +45,7 @@ from torchrl.objectives import DQNLoss, HardUpdate
 from torchrl_sketch.config import to_container
 from torchrl_sketch.envs import SketchEnv
 from torchrl_sketch.models import agent_state, load_agent, load_classifier_reward, make_qnetwork, make_qvalue_actor
-from torchrl_sketch.models.qnet import OBSERVATION_KEYS
+from torchrl_sketch.models.qnet import OBSERVATION_KEYS, qvalue_actor_of
 from torchrl_sketch.precision import use_bf16
 from torchrl_sketch.runs import load_checkpoint, save_checkpoint
 from torchrl_sketch.training.common import (
@@ -54,12 +56,19 @@ from torchrl_sketch.training.common import (
     make_logger,
     training_references,
 )
-from torchrl_sketch.training.dqfd import DQfDLoss, calibrate_value_offset, monte_carlo_returns
+from torchrl_sketch.training.dqfd import (
+    DQfDLoss,
+    StateValue,
+    calibrate_value_offset,
+    fit_state_value,
+    monte_carlo_returns,
+)
 from torchrl_sketch.training.expert import EXPERT_IN_KEYS, SketchExpert, expert_policy
 
 CHECKPOINT = "checkpoints/dqn_last.pt"
 BEST_CHECKPOINT = "checkpoints/dqn_best.pt"
-LOSS_KEYS = (*OBSERVATION_KEYS, "action", *(("next", key) for key in (*OBSERVATION_KEYS, "reward", "terminated")))
+LOSS_KEYS = (*OBSERVATION_KEYS, "action",
+             *(("next", key) for key in (*OBSERVATION_KEYS, "action_mask", "reward", "terminated")))
 """What the TD loss reads of a transition."""
 
 
@@ -111,15 +120,37 @@ def agent_margin_weight(cfg: DictConfig, frames: int) -> float:
 
 
 def make_loss(cfg: DictConfig, actor, action_spec) -> DQNLoss:
-    """TorchRL's ``DQNLoss(double_dqn=True)`` (the paper), or :class:`DQfDLoss` once a DQfD switch is on."""
+    """TorchRL's ``DQNLoss(double_dqn=True)`` (the paper), or :class:`DQfDLoss` once a switch beyond it is on.
+
+    ``actor`` is the unmasked Q-value actor: the loss reads every action's Q-value (the demonstrations'
+    actions and the margin term included); with ``model.avoid_revisits`` only the bootstrap's argmax
+    follows the next state's ``"action_mask"``, as the acting agent does.
+    """
     dqn = cfg.dqn
-    if dqn.n_steps == 1 and not uses_margin(cfg):
+    plain = (dqn.n_steps == 1 and not uses_margin(cfg) and dqn.td_weight == 1 and not dqn.state_value.enabled
+             and not cfg.model.avoid_revisits)
+    if plain:
         loss = DQNLoss(actor, loss_function=dqn.loss_function.value, delay_value=True, double_dqn=True,
                        action_space=action_spec)
         loss.make_value_estimator(gamma=dqn.gamma)
         return loss
+    state_value = (StateValue(actor.module[0].module.qnet.options, int(dqn.state_value.hidden))
+                   if dqn.state_value.enabled else None)
     return DQfDLoss(actor, gamma=dqn.gamma, n_steps=dqn.n_steps, margin=dqn.margin.margin,
-                    loss_function=dqn.loss_function.value, action_space=action_spec)
+                    loss_function=dqn.loss_function.value, action_space=action_spec, td_weight=dqn.td_weight,
+                    state_value=state_value, mask_next_actions=bool(cfg.model.avoid_revisits))
+
+
+def make_optimizer(cfg: DictConfig, loss_module: DQNLoss) -> torch.optim.Adam:
+    """Adam at ``optim.lr`` on the Q-network, and at ``dqn.state_value.lr`` on ``V`` when it is on."""
+    state_value = getattr(loss_module, "state_value", None)
+    value_ids = {id(p) for p in state_value.parameters()} if state_value is not None else set()
+    frozen_ids = {id(p) for p in loss_module.target_state_value.parameters()} if state_value is not None else set()
+    groups = [{"params": [p for p in loss_module.parameters() if id(p) not in value_ids | frozen_ids]}]
+    if state_value is not None:
+        groups.append({"params": list(state_value.parameters()), "lr": float(cfg.dqn.state_value.lr)})
+    # The fused kernel updates every parameter tensor in one pass (several times faster on CPU).
+    return torch.optim.Adam(groups, lr=cfg.optim.lr, fused=True)
 
 
 def uses_expert(cfg: DictConfig) -> bool:
@@ -147,6 +178,23 @@ def demonstrations(cfg: DictConfig, expert: SketchExpert, env: SketchEnv, genera
     return episodes
 
 
+def fit_state_value_to_returns(cfg: DictConfig, loss_module: DQfDLoss, actor, value_actor, env: SketchEnv,
+                               demonstrations: TensorDict | None, generator: torch.Generator) -> dict[str, float]:
+    """:func:`~torchrl_sketch.training.dqfd.fit_state_value` on the greedy agent's own episodes of
+    training sketches (what TD will mostly see), plus the demonstrations when there are any."""
+    keys = (*OBSERVATION_KEYS, "action", ("next", "reward"))
+    actor.eval()
+    episodes = training_episodes(cfg, actor, env, generator).select(*keys)
+    if demonstrations is not None:
+        episodes = torch.cat([episodes, demonstrations.select(*keys)])
+    actor.train()
+    returns = monte_carlo_returns(episodes["next", "reward"].squeeze(-1), float(cfg.dqn.gamma)).reshape(-1)
+    value = cfg.dqn.state_value
+    return fit_state_value(loss_module.state_value, value_actor, episodes.reshape(-1).select(*OBSERVATION_KEYS, "action"),
+                           returns, steps=int(value.fit_steps), batch_size=int(cfg.dqn.batch_size),
+                           lr=float(value.fit_lr), generator=generator)
+
+
 def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_path: Path) -> Path:
     """Train with Double-DQN from ``pretrained`` and return the final checkpoint's path."""
     dqn, device = cfg.dqn, torch.device(cfg.device)
@@ -157,19 +205,29 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
     # ---- model: the pre-trained Q-network, then epsilon-greedy exploration around it
     compile = bool(cfg.model.compile)
     bf16 = use_bf16(cfg)
-    actor = (load_agent(pretrained, device, bf16=bf16, compile=compile).train() if pretrained is not None
-             else make_qvalue_actor(make_qnetwork(cfg.model, cfg.env), device=device, bf16=bf16, compile=compile))
+    avoid_revisits = bool(cfg.model.avoid_revisits)
+    network = (load_agent(pretrained, device, bf16=bf16, compile=compile) if pretrained is not None
+               else make_qvalue_actor(make_qnetwork(cfg.model, cfg.env), device=device, bf16=bf16,
+                                      compile=compile)).module[0].module.train()
+    # Two actors over one network: the agent (its argmax follows "action_mask" with model.avoid_revisits)
+    # and the loss's, which reads every action's Q-value.
+    actor, value_actor = qvalue_actor_of(network, avoid_revisits), qvalue_actor_of(network, False)
     make_env_fn = _EnvFactory(cfg, references, categories, classifier_path, cfg.seed, int(cfg.collector.num_envs))
     env = make_env_fn()
-    exploration = EGreedyModule(env.action_spec, eps_init=dqn.epsilon, eps_end=dqn.epsilon, annealing_num_steps=1)
+    exploration = EGreedyModule(env.action_spec, eps_init=dqn.epsilon, eps_end=dqn.epsilon, annealing_num_steps=1,
+                                action_mask_key="action_mask" if avoid_revisits else None)
     policy = TensorDictSequential(actor, exploration)
     expert = make_expert(cfg, references, drawings) if uses_expert(cfg) else None
 
     # ---- loss, target network (synced every target_update strokes) and optimiser
-    loss_module = make_loss(cfg, actor, env.action_spec)
-    target_updater = HardUpdate(loss_module, value_network_update_interval=0)  # every step() syncs
-    # The fused kernel updates every parameter tensor in one pass (several times faster on CPU).
-    optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.optim.lr, fused=True)
+    loss_module = make_loss(cfg, value_actor, env.action_spec)
+    hard_update = HardUpdate(loss_module, value_network_update_interval=0)  # every step() syncs
+    optimizer = make_optimizer(cfg, loss_module)
+
+    def sync_targets() -> None:
+        hard_update.step()
+        if isinstance(loss_module, DQfDLoss):
+            loss_module.sync_state_value()
 
     # ---- replay: the agent's transitions; the expert's in their own buffer, sampled at a fixed share
     buffer = make_replay_buffer(cfg, int(dqn.buffer_size), device)
@@ -207,7 +265,10 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
             returns = monte_carlo_returns(episodes["next", "reward"].squeeze(-1), float(dqn.gamma)).reshape(-1)
             log_metrics(logger, calibrate_value_offset(actor.module[0].module, episodes.reshape(-1), returns,
                                                        float(dqn.calibration.ridge)), 0)
-        target_updater.step()
+        if dqn.state_value.enabled and dqn.state_value.fit_steps > 0:
+            log_metrics(logger, fit_state_value_to_returns(cfg, loss_module, actor, value_actor, env, episodes,
+                                                           generator), 0)
+        sync_targets()
     eval_references = evaluation_references(cfg, int(dqn.eval.sketches_per_category)).to(device)
 
     best_path = run_dir / BEST_CHECKPOINT
@@ -278,7 +339,7 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
                 losses.append(loss.detach())
                 updates += 1
         while syncs < frames // dqn.target_update:  # the paper counts the target period in strokes
-            target_updater.step()
+            sync_targets()
             syncs += 1
         collector.update_policy_weights_()
 
