@@ -291,3 +291,37 @@ def test_tensors_handed_out_are_never_modified():
     assert not torch.equal(kept[5][0]["next", "canvas"], kept[6][0]["next", "canvas"]), "the pens drew"
     for handed_out, snapshot in kept:  # (TorchRL itself adds "action" to the tensordict it is given)
         assert (handed_out.select(*snapshot.keys(True, True)) == snapshot).all()
+
+
+def test_action_mask_rules_out_pen_up_returns_until_the_canvas_changes():
+    references = line_references([(20, 40), (60, 40)])
+    env = SketchEnv(references, 1, pixel_strokes=10, total_strokes=10, seed=0)
+    td = env.reset()
+    mask = td["action_mask"][0]
+    assert mask.shape == (canvas.NUM_ACTIONS,) and mask.dtype == torch.bool
+    assert not mask[act(0, 0, 0)], "staying pen-up returns to where the pen stands"
+    assert mask[act(3, 0, 0)] and mask[canvas.NUM_MOVES:].all(), "other pen-up moves and every pen-down move are open"
+    _, td = step(env, td, act(3, 0, 0))  # pen up to (23, 40): the canvas is unchanged
+    _, td = step(env, td, act(0, 4, 0))  # pen up to (23, 44)
+    mask = td["action_mask"][0]
+    assert not mask[act(-3, -4, 0)] and not mask[act(0, -4, 0)], "both earlier positions are ruled out"
+    assert mask[act(-3, 0, 0)], "a position not yet visited stays open"
+    _, td = step(env, td, act(0, -4, 1))  # pen down back onto the line: inks (23, 41..43) and (23, 40) is on it
+    assert td["canvas"].any()
+    mask = td["action_mask"][0]
+    assert not mask[act(0, 0, 0)] and mask[act(0, 4, 0)], "new ink forgets the earlier positions"
+    assert env.visited.sum().item() == 1
+
+
+def test_action_mask_at_the_border_and_after_partial_resets():
+    references = line_references([(0, 0), (10, 0)])
+    env = SketchEnv(references, 2, pixel_strokes=10, total_strokes=10, seed=0)
+    td = env.reset()
+    mask = td["action_mask"][0]
+    # From the corner every move up or left is clamped back onto the pen: ruled out like staying.
+    assert not mask[act(-3, 0, 0)] and not mask[act(0, -5, 0)] and not mask[act(-2, -2, 0)]
+    assert mask[act(3, 3, 0)]
+    _, td = step(env, td, torch.tensor([act(4, 4, 0), act(4, 4, 0)]))
+    after = env.reset(td.clone().set("_reset", torch.tensor([[True], [False]])))
+    assert env.visited[0].sum().item() == 1 and env.visited[1].sum().item() == 2
+    assert after["action_mask"][0, act(4, 4, 0)] and not after["action_mask"][1, act(-4, -4, 0)]

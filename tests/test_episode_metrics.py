@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 
 from torchrl_sketch import canvas
-from torchrl_sketch.envs.episode_metrics import LOOP_WINDOW, ink_left, moves_to_completion, pen_up_loop
+from torchrl_sketch.envs.episode_metrics import LOOP_WINDOW, ink_left, moves_to_completion, pen_up_loop, unfinished
 
 M = canvas.CANVAS_SIZE
 
@@ -40,6 +40,8 @@ def test_unfinished_drawing_still_travelling_or_drawing_is_no_loop():
     drawing_at_the_end = [(10, 40, 0)] + [(44 if i % 2 else 40, 40, 0) for i in range(20)] + [(45, 40, 1)]
     for path in (travelling, drawing_at_the_end):
         assert pen_up_loop(waypoints(*path), drawn[None], reference[None]).tolist() == [False]
+    assert unfinished(drawn[None], reference[None]).tolist() == [True], "no loop, but half the line is missing"
+    assert unfinished(reference[None], reference[None]).tolist() == [False]
 
 
 def test_ink_one_pixel_off_the_reference_counts_as_drawn():

@@ -139,3 +139,49 @@ def test_local_reference_adds_the_reference_patch_and_survives_a_checkpoint(real
     save_checkpoint(tmp_path / "agent.pt", {"actor": actor.state_dict()})
     restored = load_agent(tmp_path / "agent.pt")
     assert torch.equal(restored(td.clone())["action_value"], actor(td.clone())["action_value"])
+
+
+def test_avoid_revisits_follows_the_action_mask_and_survives_a_checkpoint(real_env, tmp_path):
+    from torchrl_sketch import canvas
+    from torchrl_sketch.models import load_agent
+    from torchrl_sketch.models.qnet import agent_state, avoids_revisits
+
+    td = real_env.reset()
+    stay = int(canvas.encode_action(0, 0, 0))
+    qnet = QNetwork()
+    with torch.no_grad():  # every state's best action: staying pen-up, which the reset mask rules out
+        qnet.output_network[-1].weight.zero_()
+        qnet.output_network[-1].bias.copy_(torch.linspace(0, 1, NUM_ACTIONS))
+        qnet.output_network[-1].bias[stay] = 2.0
+    plain, masked = make_qvalue_actor(qnet), make_qvalue_actor(qnet, avoid_revisits=True)
+    assert (plain(td.clone())["action"] == stay).all()
+    chosen = masked(td.clone())["action"]
+    assert (chosen == NUM_ACTIONS - 1).all(), "the best action the mask leaves open"
+    assert td["action_mask"].gather(-1, chosen.unsqueeze(-1)).all()
+
+    save_checkpoint_path = tmp_path / "agent.pt"
+    from torchrl_sketch.runs import save_checkpoint
+
+    save_checkpoint(save_checkpoint_path, agent_state(masked))
+    assert avoids_revisits(load_agent(save_checkpoint_path))
+    assert not avoids_revisits(load_agent(save_checkpoint_path, avoid_revisits=False))
+    save_checkpoint(save_checkpoint_path, {"actor": plain.state_dict()})  # a checkpoint from before the mask
+    assert not avoids_revisits(load_agent(save_checkpoint_path))
+
+
+def test_shipped_network_with_the_mask_never_ends_in_a_pen_up_loop(quickdraw_root):
+    """On real sketches the pre-trained network alone loops; following the mask it cannot."""
+    from pathlib import Path
+
+    from torchrl_sketch.envs import run_episodes
+    from torchrl_sketch.models import load_agent
+
+    drawings = [d for c in ("sun", "dog", "bus", "book") for d in load_category(quickdraw_root, c, limit=12)]
+    references = build_references(drawings, PAPER_CATEGORIES)
+    checkpoint = Path(__file__).resolve().parents[1] / "checkpoints" / "pretrained_qnet.pt"
+    env = SketchEnv(references, batch_size=len(references), pixel_strokes=150, total_strokes=150)
+    free = run_episodes(env, load_agent(checkpoint))
+    masked = run_episodes(env, load_agent(checkpoint, avoid_revisits=True))
+    assert free.pen_up_loop.any(), "these sketches make the unmasked network loop"
+    assert not masked.pen_up_loop.any()
+    assert masked.similarity[free.pen_up_loop].mean() > free.similarity[free.pen_up_loop].mean()

@@ -1,7 +1,8 @@
 # @package _global_
 # The shipped agent (checkpoints/agent_dqn.pt) in one command:
 #   python -m torchrl_sketch.train +experiment=shipped
-# Beyond the paper: the network also sees the reference patch, the remaining ink and the time left;
+# Beyond the paper: the network also sees the reference patch, the remaining ink and the time left, and
+# the agent never makes a pen-up move back to where the pen has stood since the canvas last changed;
 # pre-training is DAgger with the closed-loop expert; Double-DQN keeps DQfD's large-margin loss on the
 # expert's action and a share of demonstrations, after calibrating the Q-head to the expert's returns,
 # rewards the similarity gain over the whole episode and keeps its best validation checkpoint.
@@ -17,6 +18,7 @@ model:
   local_reference: true
   remaining_ink: true
   time_features: true
+  avoid_revisits: true      # no pen-up move back to where the pen has stood since the canvas last changed
   coordinates: false
   compile: true
 pretrain:

@@ -8,6 +8,9 @@ per episode measure it, decided here once:
   ``LOOP_WINDOW // 2`` distinct positions (the pen revisits), *and* ink is left: more than
   :data:`MIN_INK_LEFT` of the reference's pixels lie farther than one pixel from any drawn ink. A
   finished drawing followed by idle or wandering pen-up moves is no loop (no ink left).
+* ``unfinished``: ink is left at the end (the same test as above), however the episode ends. An
+  agent that follows the revisit mask (``model.avoid_revisits``) cannot end in a pen-up loop, so for
+  it this is the measure of drawings left incomplete;
 * ``moves_to_completion``: the first move after which the similarity never rises again (0 for an
   episode that never improves on the blank canvas).
 """
@@ -42,7 +45,12 @@ def ends_in_pen_up_cycle(waypoints: torch.Tensor, window: int = LOOP_WINDOW) -> 
 
 def pen_up_loop(waypoints: torch.Tensor, canvas: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
     """The module docstring's ``pen_up_loop`` per episode, ``[B]`` bool."""
-    return ends_in_pen_up_cycle(waypoints) & (ink_left(canvas, reference) > MIN_INK_LEFT)
+    return ends_in_pen_up_cycle(waypoints) & unfinished(canvas, reference)
+
+
+def unfinished(canvas: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
+    """The module docstring's ``unfinished`` per episode, ``[B]`` bool."""
+    return ink_left(canvas, reference) > MIN_INK_LEFT
 
 
 def moves_to_completion(similarity_trace: torch.Tensor) -> torch.Tensor:

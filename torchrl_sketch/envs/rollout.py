@@ -49,6 +49,11 @@ class Episodes:
         return episode_metrics.pen_up_loop(self.waypoints, self.canvas, self.reference)
 
     @property
+    def unfinished(self) -> torch.Tensor:
+        """Whether each episode ends with reference ink left undrawn, ``[B]`` (:mod:`~torchrl_sketch.envs.episode_metrics`)."""
+        return episode_metrics.unfinished(self.canvas, self.reference)
+
+    @property
     def moves_to_completion(self) -> torch.Tensor:
         """The first move after which each episode's similarity never rises, ``[B]``."""
         return episode_metrics.moves_to_completion(self.similarity_trace)

@@ -62,8 +62,9 @@ class SketchEnv(EnvBase):
 
     Every step costs O(stroke length) besides one copy of the packed canvas: the pixels of one move
     are looked up in tables built once (:meth:`_build_tables`) and gathered from the packed bytes, the
-    squared-error count is updated only where new ink lands, and the new canvas is a fresh copy
-    (``M * M / 8`` bytes per environment), so tensors already handed out are never modified.
+    squared-error count is updated only where new ink lands, the new canvas is a fresh copy
+    (``M * M / 8`` bytes per environment), so tensors already handed out are never modified, and the
+    revisit mask reads 121 time stamps and writes one (:attr:`visited`).
     :meth:`advance` is the same step without TensorDicts, for the Gymnasium views.
     """
 
@@ -130,8 +131,10 @@ class SketchEnv(EnvBase):
         Reset to the start position at every reset and to the pen's position whenever a move inks a new
         pixel. ``"action_mask"`` is False for the pen-up moves that land on one of them. A greedy policy
         that follows the mask cannot fall into a pen-up cycle: every pen-up move reaches a new position.
+        Kept as one time stamp per position (the environment's own step clock, never reset) against the
+        clock of the last change, so a step writes one stamp instead of clearing ``M * M`` flags.
         """
-        return self._state.visited
+        return self._state.last_visit >= self._state.changed_at
 
     # ------------------------------------------------------------------------------------ setup
     def _build_tables(self) -> None:
@@ -211,7 +214,9 @@ class SketchEnv(EnvBase):
         state.category = torch.zeros(num_envs, 1, dtype=torch.int64, device=device)
         state.error = torch.zeros(num_envs, 1, dtype=torch.int64, device=device)
         state.ink = torch.ones(num_envs, 1, dtype=torch.float32, device=device)
-        state.visited = torch.zeros(num_envs, self.canvas_size * self.canvas_size, dtype=torch.bool, device=device)
+        state.last_visit = torch.full((num_envs, self.canvas_size * self.canvas_size), -1, dtype=torch.int32, device=device)
+        state.clock = torch.zeros(num_envs, 1, dtype=torch.int32, device=device)
+        state.changed_at = torch.zeros(num_envs, 1, dtype=torch.int32, device=device)
         state.carried = {key: self.references[key][state.reference_index] for key in self.carry_keys}
 
     def _set_seed(self, seed: int | None) -> None:
@@ -257,7 +262,9 @@ class SketchEnv(EnvBase):
         state.category = references["category"][index].unsqueeze(1)
         state.ink = self._reference_ink[index].unsqueeze(1)
         state.error = torch.where(column, self._reference_bits[index].unsqueeze(1), state.error)
-        state.visited = torch.where(column, False, state.visited).scatter(1, self._pen_cell(state.pen), True)
+        state.clock = state.clock + 1
+        state.changed_at = torch.where(column, state.clock, state.changed_at)
+        state.last_visit.scatter_(1, self._pen_cell(state.pen), state.clock)
         state.carried = {key: references[key][index] for key in self.carry_keys}
         false = torch.zeros(num_envs, 1, dtype=torch.bool, device=self.device)
         return self._observation({"done": false, "terminated": false.clone(), "truncated": false.clone()})
@@ -290,8 +297,9 @@ class SketchEnv(EnvBase):
         delta = torch.sub(new_ink.count_nonzero(1), new_on_reference.count_nonzero(1), alpha=2)
         state.canvas = state.canvas.scatter_add(1, byte, new_ink)
         state.error = state.error + delta.unsqueeze(1)
-        changed = new_ink.any(1, keepdim=True)
-        state.visited = torch.where(changed, False, state.visited).scatter(1, self._pen_cell(new), True)
+        state.clock = state.clock + 1
+        state.changed_at = torch.where((new_ink != 0).any(1, keepdim=True), state.clock, state.changed_at)
+        state.last_visit.scatter_(1, self._pen_cell(new), state.clock)
         state.pen = new
         state.pen_down = (made_action >= self.NUM_ACTIONS // 2).unsqueeze(1)
         step = state.step_count
@@ -322,7 +330,7 @@ class SketchEnv(EnvBase):
         """The ``"action_mask"`` observation of the current state, bool ``[B, NUM_ACTIONS]`` (:attr:`visited`)."""
         state = self._state
         target = (state.pen.unsqueeze(1) + self._pen_up_delta).clamp(0, self.canvas_size - 1)
-        revisits = state.visited.gather(1, target[..., 1] * self.canvas_size + target[..., 0])
+        revisits = state.last_visit.gather(1, target[..., 1] * self.canvas_size + target[..., 0]) >= state.changed_at
         return torch.cat([~revisits, self._pen_down_allowed.expand(len(revisits), -1)], dim=1)
 
     def _observation(self, extra: dict[str, torch.Tensor]) -> TensorDict:
@@ -349,9 +357,12 @@ class EpisodeState:
     """The batched episode tensors, as the last :meth:`SketchEnv.reset` or :meth:`SketchEnv.advance` left them.
 
     A plain object, so updates skip ``nn.Module.__setattr__``. Every update replaces a tensor rather than
-    writing into it, so a tensor read from here is never modified afterwards. Shapes as in the
-    observations of :class:`SketchEnv`; ``error`` int64 ``[B, 1]`` is ``sum((C-R)^2)`` and ``ink`` float32
-    ``[B, 1]`` is ``sum(R^2)`` (at least 1).
+    writing into it, so a tensor read from here is never modified afterwards, except ``last_visit``
+    (int32 ``[B, M * M]``, the clock of the pen's last visit to each position), which is stamped in
+    place and never handed out. Shapes as in the observations of :class:`SketchEnv`; ``error`` int64
+    ``[B, 1]`` is ``sum((C-R)^2)``, ``ink`` float32 ``[B, 1]`` is ``sum(R^2)`` (at least 1), ``clock``
+    and ``changed_at`` int32 ``[B, 1]`` count every step since the environment was built and name the
+    step of the last reset or new ink.
     """
 
     __slots__ = (
@@ -364,7 +375,9 @@ class EpisodeState:
         "category",
         "error",
         "ink",
-        "visited",
+        "last_visit",
+        "clock",
+        "changed_at",
         "carried",
     )
 

@@ -192,6 +192,7 @@ def _sketch_records(
         "blank_mse_similarity": agent.blank_mse_similarity,
         "reward": agent.total_reward,
         "pen_up_loop": agent.pen_up_loop.float(),
+        "unfinished": agent.unfinished.float(),
         "moves_to_completion": agent.moves_to_completion.float(),
         "pixel_reward": agent.pixel_reward,
         "theta_reward": agent.theta_reward,

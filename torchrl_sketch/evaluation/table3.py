@@ -59,9 +59,10 @@ kept as published.
 """
 
 PERCENT_COLUMNS = ("similarity", "mse_similarity", "blank_mse_similarity", "expert_similarity",
-                   "pretrained_similarity", "pen_up_loop")
+                   "pretrained_similarity", "pen_up_loop", "unfinished")
 """Per-sketch fractions in [0, 1] reported in % in the table (``pen_up_loop``: the share of episodes
-ending in a pen-up loop with ink left, :mod:`torchrl_sketch.envs.episode_metrics`)."""
+ending in a pen-up loop with ink left; ``unfinished``: ending with ink left, loop or not;
+:mod:`torchrl_sketch.envs.episode_metrics`)."""
 
 MEASURED_COLUMNS = (*PERCENT_COLUMNS, "moves_to_completion", "reward", "pixel_reward", "theta_reward", "expert_reward",
                     "pretrained_reward", "strokes", "points", "velocity")

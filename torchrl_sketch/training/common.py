@@ -51,13 +51,14 @@ def make_expert(cfg: DictConfig, references: TensorDict, drawings) -> SketchExpe
 
 
 def greedy_similarity(cfg: DictConfig, policy: TensorDictModuleBase, references: TensorDict, total_strokes: int) -> dict[str, float]:
-    """Mean similarity (and 1 - MSE, and the share of pen-up loops with ink left) of ``policy`` redrawing
-    each reference once in ``total_strokes`` moves."""
+    """Mean similarity (and 1 - MSE, the share of pen-up loops with ink left and of drawings left
+    unfinished) of ``policy`` redrawing each reference once in ``total_strokes`` moves."""
     env = SketchEnv(references, batch_size=len(references), device=cfg.device, pixel_strokes=total_strokes,
                     total_strokes=total_strokes)
     episodes = run_episodes(env, policy)
     return {"eval/similarity": float(episodes.similarity.mean()), "eval/mse_similarity": float(episodes.mse_similarity.mean()),
-            "eval/pen_up_loops": float(episodes.pen_up_loop.float().mean())}
+            "eval/pen_up_loops": float(episodes.pen_up_loop.float().mean()),
+            "eval/unfinished": float(episodes.unfinished.float().mean())}
 
 
 def make_logger(cfg: DictConfig, run_dir: Path, stage: str) -> Logger | None:
