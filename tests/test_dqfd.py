@@ -18,6 +18,7 @@ from torchrl_sketch.training.dqfd import (
     DQfDLoss,
     StateValue,
     calibrate_value_offset,
+    fit_state_value,
     large_margin_loss,
     large_margin_terms,
     monte_carlo_returns,
@@ -180,6 +181,22 @@ def test_state_value_enters_the_td_error_and_leaves_the_greedy_action_alone(sket
     assert not any(p.requires_grad for p in with_value.target_state_value.parameters())
     # V is no part of the agent: the actor's greedy actions are those of the Q-network alone.
     assert torch.equal(actor(td.clone())["action"], q.argmax(-1))
+
+
+def test_fitting_the_state_value_brings_v_plus_q_to_the_returns(sketches):
+    references, _ = sketches
+    torch.manual_seed(0)
+    env = SketchEnv(references, 8, pixel_strokes=20, total_strokes=20, seed=0)
+    qnet = QNetwork(remaining_ink=True, time_features=True, total_strokes=20, pixel_strokes=20)
+    actor = make_qvalue_actor(qnet)
+    episodes = env.rollout(20, actor, auto_reset=False, tensordict=env.reset())
+    returns = monte_carlo_returns(episodes["next", "reward"].squeeze(-1), 0.9).reshape(-1)
+    state_value = StateValue(qnet.options, hidden=32)
+    before = {name: p.clone() for name, p in qnet.named_parameters()}
+    fit = fit_state_value(state_value, actor, episodes.reshape(-1), returns, steps=200, batch_size=32, lr=3e-3,
+                          generator=torch.Generator().manual_seed(0))
+    assert fit["state_value/rms_after"] < 0.5 * fit["state_value/rms_before"]
+    assert all(torch.equal(p, before[name]) for name, p in qnet.named_parameters()), "the Q-network is left alone"
 
 
 def test_monte_carlo_returns_discount_to_the_episode_end():
