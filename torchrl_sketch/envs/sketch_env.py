@@ -64,7 +64,7 @@ class SketchEnv(EnvBase):
     are looked up in tables built once (:meth:`_build_tables`) and gathered from the packed bytes, the
     squared-error count is updated only where new ink lands, the new canvas is a fresh copy
     (``M * M / 8`` bytes per environment), so tensors already handed out are never modified, and the
-    revisit mask reads 121 time stamps and writes one (:attr:`visited`).
+    revisit mask gathers 121 bytes of the positions visited (:attr:`visited`).
     :meth:`advance` is the same step without TensorDicts, for the Gymnasium views.
     """
 
@@ -131,10 +131,10 @@ class SketchEnv(EnvBase):
         Reset to the start position at every reset and to the pen's position whenever a move inks a new
         pixel. ``"action_mask"`` is False for the pen-up moves that land on one of them. A greedy policy
         that follows the mask cannot fall into a pen-up cycle: every pen-up move reaches a new position.
-        Kept as one time stamp per position (the environment's own step clock, never reset) against the
-        clock of the last change, so a step writes one stamp instead of clearing ``M * M`` flags.
+        Kept bit-packed like the canvas (``M * M / 8`` bytes per environment), so the mask reads it
+        with the same byte gathers as a move's pixels.
         """
-        return self._state.last_visit >= self._state.changed_at
+        return canvas.unpack_canvas(self._state.visited, self.canvas_size).reshape(len(self._state.visited), -1).bool()
 
     # ------------------------------------------------------------------------------------ setup
     def _build_tables(self) -> None:
@@ -171,7 +171,12 @@ class SketchEnv(EnvBase):
         slow = (delta.abs() < self.slow_threshold).all(1)
         self._slow_penalty = (torch.cat([slow, slow]) * torch.tensor(self.step_penalty, dtype=torch.float32)).to(self.device)
         self._pixel_reward_scale = -self.similarity_scale / (size * size)
-        self._pen_up_delta = delta.to(self.device)
+        # The cell each pen-up move lands on, from every cell: [M * M, PATCH_SIZE**2] (revisit mask).
+        cells = torch.arange(size * size)
+        landing = (torch.stack([cells % size, cells // size], 1).unsqueeze(1) + delta).clamp(0, size - 1)
+        landing = landing[..., 1] * size + landing[..., 0]
+        self._landing_byte = (landing >> 3).to(self.device)
+        self._landing_bit = (1 << (landing & 7)).to(torch.uint8).to(self.device)
         self._pen_down_allowed = torch.ones(1, patch * patch, dtype=torch.bool, device=self.device)
 
     def _make_specs(self) -> None:
@@ -214,9 +219,7 @@ class SketchEnv(EnvBase):
         state.category = torch.zeros(num_envs, 1, dtype=torch.int64, device=device)
         state.error = torch.zeros(num_envs, 1, dtype=torch.int64, device=device)
         state.ink = torch.ones(num_envs, 1, dtype=torch.float32, device=device)
-        state.last_visit = torch.full((num_envs, self.canvas_size * self.canvas_size), -1, dtype=torch.int32, device=device)
-        state.clock = torch.zeros(num_envs, 1, dtype=torch.int32, device=device)
-        state.changed_at = torch.zeros(num_envs, 1, dtype=torch.int32, device=device)
+        state.visited = torch.zeros(num_envs, packed, dtype=torch.uint8, device=device)
         state.carried = {key: self.references[key][state.reference_index] for key in self.carry_keys}
 
     def _set_seed(self, seed: int | None) -> None:
@@ -262,9 +265,7 @@ class SketchEnv(EnvBase):
         state.category = references["category"][index].unsqueeze(1)
         state.ink = self._reference_ink[index].unsqueeze(1)
         state.error = torch.where(column, self._reference_bits[index].unsqueeze(1), state.error)
-        state.clock = state.clock + 1
-        state.changed_at = torch.where(column, state.clock, state.changed_at)
-        state.last_visit.scatter_(1, self._pen_cell(state.pen), state.clock)
+        state.visited = self._with_pen(state.visited.mul_(~column), state.pen)
         state.carried = {key: references[key][index] for key in self.carry_keys}
         false = torch.zeros(num_envs, 1, dtype=torch.bool, device=self.device)
         return self._observation({"done": false, "terminated": false.clone(), "truncated": false.clone()})
@@ -297,9 +298,7 @@ class SketchEnv(EnvBase):
         delta = torch.sub(new_ink.count_nonzero(1), new_on_reference.count_nonzero(1), alpha=2)
         state.canvas = state.canvas.scatter_add(1, byte, new_ink)
         state.error = state.error + delta.unsqueeze(1)
-        state.clock = state.clock + 1
-        state.changed_at = torch.where((new_ink != 0).any(1, keepdim=True), state.clock, state.changed_at)
-        state.last_visit.scatter_(1, self._pen_cell(new), state.clock)
+        state.visited = self._with_pen(state.visited.mul_((new_ink == 0).all(1, keepdim=True)), new)
         state.pen = new
         state.pen_down = (made_action >= self.NUM_ACTIONS // 2).unsqueeze(1)
         step = state.step_count
@@ -322,15 +321,18 @@ class SketchEnv(EnvBase):
                 reward = torch.where(classifier_phase, theta, reward)
         return reward.to(torch.float32)
 
-    def _pen_cell(self, pen: torch.Tensor) -> torch.Tensor:
-        """``y * M + x`` of pen positions ``[B, 2]``, as ``[B, 1]``."""
-        return (pen[:, 1:] * self.canvas_size + pen[:, :1])
+    def _with_pen(self, visited: torch.Tensor, pen: torch.Tensor) -> torch.Tensor:
+        """``visited`` (packed, ``[B, P]``) with the pen positions ``[B, 2]`` set, written in place."""
+        cell = pen[:, 1:] * self.canvas_size + pen[:, :1]
+        byte = cell >> 3
+        return visited.scatter_(1, byte, visited.gather(1, byte) | (1 << (cell & 7)).to(torch.uint8))
 
     def action_mask(self) -> torch.Tensor:
         """The ``"action_mask"`` observation of the current state, bool ``[B, NUM_ACTIONS]`` (:attr:`visited`)."""
         state = self._state
-        target = (state.pen.unsqueeze(1) + self._pen_up_delta).clamp(0, self.canvas_size - 1)
-        revisits = state.last_visit.gather(1, target[..., 1] * self.canvas_size + target[..., 0]) >= state.changed_at
+        cell = state.pen[:, 1] * self.canvas_size + state.pen[:, 0]
+        byte, bit = self._landing_byte.index_select(0, cell), self._landing_bit.index_select(0, cell)
+        revisits = (state.visited.gather(1, byte) & bit) != 0
         return torch.cat([~revisits, self._pen_down_allowed.expand(len(revisits), -1)], dim=1)
 
     def _observation(self, extra: dict[str, torch.Tensor]) -> TensorDict:
@@ -357,12 +359,11 @@ class EpisodeState:
     """The batched episode tensors, as the last :meth:`SketchEnv.reset` or :meth:`SketchEnv.advance` left them.
 
     A plain object, so updates skip ``nn.Module.__setattr__``. Every update replaces a tensor rather than
-    writing into it, so a tensor read from here is never modified afterwards, except ``last_visit``
-    (int32 ``[B, M * M]``, the clock of the pen's last visit to each position), which is stamped in
-    place and never handed out. Shapes as in the observations of :class:`SketchEnv`; ``error`` int64
-    ``[B, 1]`` is ``sum((C-R)^2)``, ``ink`` float32 ``[B, 1]`` is ``sum(R^2)`` (at least 1), ``clock``
-    and ``changed_at`` int32 ``[B, 1]`` count every step since the environment was built and name the
-    step of the last reset or new ink.
+    writing into it, so a tensor read from here is never modified afterwards, except ``visited``
+    (uint8 ``[B, M * M / 8]``, the positions of :attr:`SketchEnv.visited`, bit-packed like the canvas),
+    which is cleared and gets the pen's new position in place and is never handed out. Shapes as in the observations
+    of :class:`SketchEnv`; ``error`` int64 ``[B, 1]`` is ``sum((C-R)^2)`` and ``ink`` float32 ``[B, 1]``
+    is ``sum(R^2)`` (at least 1).
     """
 
     __slots__ = (
@@ -375,9 +376,7 @@ class EpisodeState:
         "category",
         "error",
         "ink",
-        "last_visit",
-        "clock",
-        "changed_at",
+        "visited",
         "carried",
     )
 
