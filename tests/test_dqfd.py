@@ -144,13 +144,18 @@ def test_margin_loss_and_n_step_target_match_a_hand_computation(sketches):
     assert large_margin_loss(leading, torch.tensor([2]), margin).item() == 0.0, "a lead of the margin costs nothing"
 
 
+def _env_and_actor(references, num_envs: int, strokes: int):
+    """A seeded env and a fresh Q-network (remaining ink, time features) with its greedy actor."""
+    torch.manual_seed(0)
+    env = SketchEnv(references, num_envs, pixel_strokes=strokes, total_strokes=strokes, seed=0)
+    qnet = QNetwork(remaining_ink=True, time_features=True, total_strokes=strokes, pixel_strokes=strokes)
+    return env, qnet, make_qvalue_actor(qnet)
+
+
 def test_state_value_enters_the_td_error_and_leaves_the_greedy_action_alone(sketches):
     """V(s) is added to the taken action's Q and (its target copy) to the bootstrap; at zero it changes nothing."""
     references, _ = sketches
-    torch.manual_seed(0)
-    env = SketchEnv(references, 4, pixel_strokes=30, total_strokes=30, seed=0)
-    qnet = QNetwork(remaining_ink=True, time_features=True, total_strokes=30, pixel_strokes=30)
-    actor = make_qvalue_actor(qnet)
+    env, qnet, actor = _env_and_actor(references, 4, 30)
     gamma = 0.9
     state_value = StateValue(qnet.options, hidden=16)
     plain = DQfDLoss(actor, gamma=gamma, n_steps=1, margin=0.8, loss_function="l2", action_space=env.action_spec,
@@ -165,7 +170,6 @@ def test_state_value_enters_the_td_error_and_leaves_the_greedy_action_alone(sket
 
     with torch.no_grad():
         state_value.head[-1].bias.fill_(2.0)   # online V = 2 everywhere, target V still 0
-    with torch.no_grad():
         q = actor(td.clone())["action_value"]
         q_online_next = actor(td["next"].clone())["action_value"]
         with with_value.target_value_network_params.to_module(actor):
@@ -185,10 +189,7 @@ def test_state_value_enters_the_td_error_and_leaves_the_greedy_action_alone(sket
 
 def test_fitting_the_state_value_brings_v_plus_q_to_the_returns(sketches):
     references, _ = sketches
-    torch.manual_seed(0)
-    env = SketchEnv(references, 8, pixel_strokes=20, total_strokes=20, seed=0)
-    qnet = QNetwork(remaining_ink=True, time_features=True, total_strokes=20, pixel_strokes=20)
-    actor = make_qvalue_actor(qnet)
+    env, qnet, actor = _env_and_actor(references, 8, 20)
     episodes = env.rollout(20, actor, auto_reset=False, tensordict=env.reset())
     returns = monte_carlo_returns(episodes["next", "reward"].squeeze(-1), 0.9).reshape(-1)
     state_value = StateValue(qnet.options, hidden=32)

@@ -44,7 +44,8 @@ OBSERVATION_KEYS = ("canvas", "reference", "pen", "pen_down", "step_count")
 """The environment's compact keys the actor reads (the streams are expanded inside the network)."""
 
 
-def _conv_out(size: int, kernel: int, stride: int) -> int:
+def conv_out(size: int, kernel: int, stride: int) -> int:
+    """Side of a valid (unpadded) convolution's output."""
     return (size - kernel) // stride + 1
 
 
@@ -93,7 +94,7 @@ class QNetwork(nn.Module):
             nn.ReLU(),
             nn.Flatten(),
         )
-        side = _conv_out(_conv_out(_conv_out(canvas_size, 8, 4), 4, 2), 3, 1)
+        side = conv_out(conv_out(conv_out(canvas_size, 8, 4), 4, 2), 3, 1)
         if side < 1:
             raise ValueError(f"canvas_size={canvas_size} is too small for the global network (needs >= 36)")
         self.output_network = nn.Sequential(

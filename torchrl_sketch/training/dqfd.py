@@ -38,6 +38,9 @@ from torchrl.envs.utils import step_mdp
 from torchrl.objectives import DQNLoss
 from torchrl.objectives.utils import distance_loss
 
+from torchrl_sketch.envs.observation import stream_channels
+from torchrl_sketch.models.qnet import OBSERVATION_KEYS, conv_out, expand_streams
+
 
 class DQfDLoss(DQNLoss):
     """``DQNLoss(double_dqn=True)`` on n-step transitions with DQfD's large-margin term.
@@ -114,8 +117,6 @@ class StateValue(nn.Module):
     """
 
     def __init__(self, network_options: dict, hidden: int) -> None:
-        from torchrl_sketch.envs.observation import stream_channels
-
         super().__init__()
         self.network_options = dict(network_options)
         options = self.network_options
@@ -124,15 +125,13 @@ class StateValue(nn.Module):
             nn.Conv2d(global_channels, 16, kernel_size=8, stride=4), nn.ReLU(),
             nn.Conv2d(16, 32, kernel_size=4, stride=2), nn.ReLU(), nn.Flatten(),
         )
-        side = ((options["canvas_size"] - 8) // 4 + 1 - 4) // 2 + 1
+        side = conv_out(conv_out(options["canvas_size"], 8, 4), 4, 2)
         inputs = 32 * side * side + 2 * bool(options["time_features"])
         self.head = nn.Sequential(nn.Linear(inputs, hidden), nn.ReLU(), nn.Linear(hidden, 1))
         nn.init.zeros_(self.head[-1].weight)
         nn.init.zeros_(self.head[-1].bias)
 
     def forward(self, tensordict: TensorDictBase) -> torch.Tensor:
-        from torchrl_sketch.models.qnet import OBSERVATION_KEYS, expand_streams
-
         observation = {key: tensordict.get(key) for key in OBSERVATION_KEYS}
         global_stream, _, time = expand_streams(self.network_options, observation)
         features = [self.convolutions(global_stream)]
@@ -195,8 +194,6 @@ def calibrate_value_offset(network, samples: TensorDictBase, returns: torch.Tens
     ``network`` is the actor's :class:`~torchrl_sketch.models.SketchQNetwork`; ``samples`` hold its
     observation keys and ``"action"``, the action taken; ``returns`` are the returns that followed.
     """
-    from torchrl_sketch.models.qnet import OBSERVATION_KEYS
-
     qnet, last = network.qnet, network.qnet.output_network[-1]
     features, taken_q = [], []
     for start in range(0, len(samples), chunk):

@@ -178,16 +178,22 @@ def demonstrations(cfg: DictConfig, expert: SketchExpert, env: SketchEnv, genera
     return episodes
 
 
-def fit_state_value_to_returns(cfg: DictConfig, loss_module: DQfDLoss, actor, value_actor, env: SketchEnv,
+def greedy_episodes(cfg: DictConfig, actor, env: SketchEnv, generator: torch.Generator) -> TensorDict:
+    """:func:`training_episodes` of the greedy agent (``actor`` in eval mode meanwhile)."""
+    actor.eval()
+    episodes = training_episodes(cfg, actor, env, generator)
+    actor.train()
+    return episodes
+
+
+def fit_state_value_to_returns(cfg: DictConfig, loss_module: DQfDLoss, value_actor, agent_episodes: TensorDict,
                                demonstrations: TensorDict | None, generator: torch.Generator) -> dict[str, float]:
     """:func:`~torchrl_sketch.training.dqfd.fit_state_value` on the greedy agent's own episodes of
     training sketches (what TD will mostly see), plus the demonstrations when there are any."""
     keys = (*OBSERVATION_KEYS, "action", ("next", "reward"))
-    actor.eval()
-    episodes = training_episodes(cfg, actor, env, generator).select(*keys)
+    episodes = agent_episodes.select(*keys)
     if demonstrations is not None:
         episodes = torch.cat([episodes, demonstrations.select(*keys)])
-    actor.train()
     returns = monte_carlo_returns(episodes["next", "reward"].squeeze(-1), float(cfg.dqn.gamma)).reshape(-1)
     value = cfg.dqn.state_value
     return fit_state_value(loss_module.state_value, value_actor, episodes.reshape(-1).select(*OBSERVATION_KEYS, "action"),
@@ -237,12 +243,12 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
     resuming = bool(cfg.resume) and checkpoint_path.is_file()
     calibrate = bool(dqn.calibration.enabled) and not resuming  # a resumed Q-head is calibrated already
     to_expert = dqn.calibration.source.value == "expert"
-    demo_buffer, episodes = None, None
+    demo_buffer, demos = None, None
     if expert is not None and (demo_share > 0 or (calibrate and to_expert)):
-        episodes = demonstrations(cfg, expert, env, generator)
+        demos = demonstrations(cfg, expert, env, generator)
         if demo_share > 0:
-            demo_buffer = make_replay_buffer(cfg, episodes.numel(), device)
-            demo_buffer.extend(episodes)
+            demo_buffer = make_replay_buffer(cfg, demos.numel(), device)
+            demo_buffer.extend(demos)
 
     # ---- resume, or calibrate the Q-head before the first TD step
     frames, updates, syncs, history, best = 0, 0, 0, [], -float("inf")
@@ -257,16 +263,18 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
         generator.set_state(state["generator"])
         print(f"resumed {checkpoint_path} at {frames} frames, {updates} updates")
     else:
+        agent_episodes = None  # the greedy agent's own, rolled out once for whichever fit needs them
         if calibrate:
-            if not to_expert:  # the greedy agent's own episodes
-                actor.eval()
-                episodes = training_episodes(cfg, actor, env, generator)
-                actor.train()
+            if not to_expert:
+                agent_episodes = greedy_episodes(cfg, actor, env, generator)
+            episodes = demos if to_expert else agent_episodes
             returns = monte_carlo_returns(episodes["next", "reward"].squeeze(-1), float(dqn.gamma)).reshape(-1)
             log_metrics(logger, calibrate_value_offset(actor.module[0].module, episodes.reshape(-1), returns,
                                                        float(dqn.calibration.ridge)), 0)
         if dqn.state_value.enabled and dqn.state_value.fit_steps > 0:
-            log_metrics(logger, fit_state_value_to_returns(cfg, loss_module, actor, value_actor, env, episodes,
+            if agent_episodes is None:
+                agent_episodes = greedy_episodes(cfg, actor, env, generator)
+            log_metrics(logger, fit_state_value_to_returns(cfg, loss_module, value_actor, agent_episodes, demos,
                                                            generator), 0)
         sync_targets()
     eval_references = evaluation_references(cfg, int(dqn.eval.sketches_per_category)).to(device)
