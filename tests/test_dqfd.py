@@ -41,7 +41,8 @@ def test_dagger_labels_the_learners_own_states_with_the_expert_action(sketches, 
     torch.manual_seed(0)
     learner = SketchQNetwork(QNetwork(time_features=True, total_strokes=30, pixel_strokes=30))
     indices = torch.tensor([0, 4, 8])
-    samples, figures = dagger_rollout(learner, expert, references, indices, 30, 0.0, torch.Generator().manual_seed(0))
+    samples, figures = dagger_rollout(learner, expert, references, indices, 30, 0.0, torch.Generator().manual_seed(0),
+                                      avoid_revisits=False)
     assert figures["dagger/learner_share"] == 1.0
     episodes = samples.reshape(3, 30)
     assert torch.equal(episodes["reference_id"][:, 0, 0], indices)
@@ -60,13 +61,39 @@ def test_dagger_labels_the_learners_own_states_with_the_expert_action(sketches, 
 
     dataset = AggregatedDataset(tmp_path, cap=120)
     dataset.add(samples, 0)
-    more, _ = dagger_rollout(learner, expert, references, torch.tensor([1, 2]), 30, 0.5, torch.Generator().manual_seed(1))
+    more, _ = dagger_rollout(learner, expert, references, torch.tensor([1, 2]), 30, 0.5, torch.Generator().manual_seed(1),
+                             avoid_revisits=False)
     dataset.add(more, 1)
     assert len(dataset) == 120 and dataset.iterations == 2, "the aggregated set grows and keeps the newest"
     assert torch.equal(dataset.samples["canvas"][-60:], more["canvas"])
     restored = AggregatedDataset(tmp_path, cap=120)
     restored.restore(2)
     assert torch.equal(restored.samples["action"], dataset.samples["action"])
+
+
+def test_dagger_rollouts_follow_the_revisit_mask_when_the_agent_does(sketches):
+    """With ``avoid_revisits`` the learner's moves are the masked argmax the shipped agent takes, so
+    DAgger labels the states that agent meets; this network's plain argmax would stay where it is."""
+    references, expert = sketches
+    torch.manual_seed(0)
+    learner = SketchQNetwork(QNetwork(time_features=True, total_strokes=30, pixel_strokes=30))
+    with torch.no_grad():  # a learner that prefers the pen-up move that stays put: a revisit at every step
+        learner.qnet.output_network[-1].bias[canvas.encode_action(0, 0, 0)] += 100.0
+    indices = torch.tensor([0, 4, 8])
+    samples, _ = dagger_rollout(learner, expert, references, indices, 30, 0.0, torch.Generator().manual_seed(0),
+                                avoid_revisits=True)
+    episodes = samples.reshape(3, 30)
+    env = SketchEnv(references, 3, pixel_strokes=30, total_strokes=30)
+    td = env.reset(TensorDict(reference_index=indices, batch_size=[3]))
+    masked_away = 0
+    with torch.no_grad():
+        for step in range(30):
+            assert torch.equal(td["canvas"], episodes["canvas"][:, step]) and torch.equal(td["pen"], episodes["pen"][:, step])
+            values = learner(*(td[key] for key in OBSERVATION_KEYS))
+            chosen = values.masked_fill(~td["action_mask"], float("-inf")).argmax(-1)
+            masked_away += int((chosen != values.argmax(-1)).sum())
+            td = env.step(td.set("action", chosen))["next"]
+    assert masked_away > 0, "the mask changed some of the learner's moves"
 
 
 def test_time_features_make_the_step_count_an_input(sketches):

@@ -84,6 +84,7 @@ def test_vector_env_matches_the_batched_env_through_autoresets(references):
         assert np.array_equal(observation["step"], td["step_count"].numpy())
         assert np.array_equal(info["similarity"], td["similarity"].reshape(-1).numpy())
         assert np.array_equal(info["reference_id"], td["reference_id"].reshape(-1).numpy()) and info["_reference_id"].all()
+        assert info["action_mask"].dtype == np.int8 and np.array_equal(info["action_mask"], td["action_mask"].numpy())
 
     observation, info = envs.reset(seed=seed)
     td = batched.reset()
@@ -161,6 +162,7 @@ def test_single_env_matches_the_batched_env_step_by_step(references):
         assert observation["pen_down"] == int(step["pen_down"]) and observation["step"].tolist() == step["step_count"][0].tolist()
         assert reward == step["reward"].item() and terminated == bool(step["terminated"]) and not truncated
         assert info["similarity"] == step["similarity"].item() and info["reference_id"] == step["reference_id"].item()
+        assert np.array_equal(info["action_mask"], step["action_mask"][0].numpy()) and not info["action_mask"].all()
     assert terminated
 
 

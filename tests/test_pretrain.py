@@ -115,3 +115,18 @@ def test_resumed_run_ends_with_the_weights_of_an_uninterrupted_run(tmp_path):
     a = torch.load(straight, weights_only=False)["qnet"]
     b = torch.load(resumed, weights_only=False)["qnet"]
     assert all(torch.equal(a[key], b[key]) for key in a)
+
+
+@pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
+def test_fine_tuning_starts_from_the_init_checkpoints_network(tmp_path):
+    """``pretrain.init``: the checkpoint's architecture and weights, not a fresh network of ``model``."""
+    common = ("pretrain.epochs=5", "pretrain.refresh_every=5", "pretrain.eval.interval=100", "pretrain.batch_size=8",
+              "pretrain.total_strokes=2", "pretrain.eval.heldout_references=2")
+    start = run_pretraining(_config(tmp_path, *common, "model.time_features=true"), tmp_path / "start")
+    # A learning rate so small that every weight stays within 1e-9 of where it started.
+    tuned = run_pretraining(_config(tmp_path, *common, f"pretrain.init={start}", "pretrain.lr=1e-12"), tmp_path / "tuned")
+    before, after = torch.load(start, weights_only=False), torch.load(tuned, weights_only=False)
+    assert after["network"] == before["network"] and after["network"]["time_features"], "the checkpoint's options"
+    assert all(torch.allclose(before["qnet"][key], after["qnet"][key], rtol=0, atol=1e-9) for key in before["qnet"])
+    with pytest.raises(FileNotFoundError, match="pretrain.init=missing.pt"):
+        run_pretraining(_config(tmp_path, *common, "pretrain.init=missing.pt"), tmp_path / "missing")

@@ -183,6 +183,7 @@ class DaggerConfig:
 @dataclass
 class PretrainConfig:
     source: PretrainSource = MISSING
+    init: Optional[str] = MISSING
     epochs: int = MISSING
     batch_size: int = MISSING
     lr: float = MISSING

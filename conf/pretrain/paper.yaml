@@ -4,6 +4,7 @@ defaults:
   - _self_
 
 source: random_strokes      # random_strokes (the paper) | expert: the expert's demonstrations | dagger
+init: null                  # a checkpoint whose network (architecture and weights) training starts from: fine-tuning
 epochs: 60000               # 60e3 epochs; one epoch = one Adam step on batch_size samples
 batch_size: 128
 lr: 1.0e-5

@@ -126,7 +126,9 @@ class SketchGymEnv(gym.Env):
     ``"pen"`` int64 ``[2]`` ``(x, y)``, ``"pen_down"`` {0, 1} (whether the last move drew), ``"step"``
     int64 ``[1]``. **Actions:** ``Discrete(242)`` (:func:`torchrl_sketch.canvas.decode_action`).
     **Rewards** as :class:`SketchEnv`'s. ``info`` carries the blank-normalised ``"similarity"``, the
-    reference's ``"category"`` and ``"reference_id"`` (its row of the references). The episode
+    reference's ``"category"``, ``"reference_id"`` (its row of the references) and ``"action_mask"``, int8
+    ``[242]`` as Gymnasium's own envs give it (0 for the pen-up moves back to where the pen has stood
+    since the canvas last changed: the revisit mask the shipped agent follows). The episode
     terminates after ``total_strokes`` steps (never truncates); step again only after ``reset()``.
 
     ``reset(seed=s)`` seeds the draw of references; ``options={"reference_index": i}`` picks one.
@@ -216,6 +218,7 @@ class SketchGymEnv(gym.Env):
             "similarity": episode.similarity.item(),
             "category": episode.category.item(),
             "reference_id": episode.reference_index.item(),
+            "action_mask": self.env.action_mask()[0].numpy().astype(np.int8),
         }
 
 

@@ -31,7 +31,8 @@ class SketchVectorEnv(gym.vector.VectorEnv):
     The ``"reference"`` images do not change during an episode and are one read-only array for all
     of its steps (unpacking them every step would cost as much as the step itself at ``N = 1024``).
     ``step`` returns float64 rewards and bool ``terminated`` / ``truncated`` ``[N]``; ``info`` holds
-    ``"similarity"``, ``"category"`` and ``"reference_id"`` arrays ``[N]``, each with its ``"_key"``
+    ``"similarity"``, ``"category"`` and ``"reference_id"`` arrays ``[N]`` and ``"action_mask"`` int8
+    ``[N, 242]`` (as the one-pen view's), each with its ``"_key"``
     mask (all true), as Gymnasium's vector envs do.
 
     **Autoreset:** next-step (``AutoresetMode.NEXT_STEP``, Gymnasium's default). The step that ends
@@ -158,5 +159,6 @@ class SketchVectorEnv(gym.vector.VectorEnv):
             "similarity": episode.similarity.reshape(-1).cpu().numpy(),
             "category": episode.category.reshape(-1).cpu().numpy().copy(),
             "reference_id": episode.reference_index.cpu().numpy().copy(),
+            "action_mask": self.env.action_mask().cpu().numpy().astype(np.int8),
         }
         return {**info, **{f"_{key}": np.ones(self.num_envs, dtype=bool) for key in info}}

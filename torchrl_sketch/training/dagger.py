@@ -43,8 +43,13 @@ def dagger_rollout(
     total_strokes: int,
     expert_probability: float,
     generator: torch.Generator,
+    *,
+    avoid_revisits: bool,
 ) -> tuple[TensorDict, dict[str, float]]:
     """Episodes of the learner mixed with the expert on ``references[indices]``, every state expert-labelled.
+
+    ``avoid_revisits``: the learner's argmax follows the environment's ``"action_mask"`` as the agent
+    does (``model.avoid_revisits``), so the data hold the states that agent meets.
 
     Returns the samples (:data:`DAGGER_KEYS`, batch ``[len(indices) * total_strokes]``, ``"action"``
     the expert's) and figures of the rollout: the share of steps the learner chose, how often it
@@ -57,7 +62,10 @@ def dagger_rollout(
     steps, learner_steps, agreed = [], 0, 0
     for _ in range(total_strokes):
         label = expert(*(td[key] for key in EXPERT_IN_KEYS))
-        learner = network(*(td[key] for key in OBSERVATION_KEYS)).argmax(-1)
+        values = network(*(td[key] for key in OBSERVATION_KEYS))
+        if avoid_revisits:
+            values = values.masked_fill(~td["action_mask"], float("-inf"))
+        learner = values.argmax(-1)
         by_learner = torch.rand(count, generator=generator).to(env.device) >= expert_probability
         learner_steps += int(by_learner.sum())
         agreed += int((by_learner & (learner == label)).sum())

@@ -47,9 +47,16 @@ from torchrl.record.loggers import Logger
 from tqdm import tqdm
 
 from torchrl_sketch.config import PretrainSource, to_container
-from torchrl_sketch.models.qnet import OBSERVATION_KEYS, SketchQNetwork, agent_state, make_qnetwork, make_qvalue_actor
+from torchrl_sketch.models.qnet import (
+    OBSERVATION_KEYS,
+    SketchQNetwork,
+    agent_state,
+    load_agent,
+    make_qnetwork,
+    make_qvalue_actor,
+)
 from torchrl_sketch.precision import use_bf16
-from torchrl_sketch.runs import load_checkpoint, save_checkpoint
+from torchrl_sketch.runs import REPO_ROOT, load_checkpoint, save_checkpoint
 from torchrl_sketch.training.common import (
     evaluation_references,
     greedy_similarity,
@@ -173,7 +180,7 @@ class SamplePools:
         probability = beta(iteration, float(dagger.beta_start), float(dagger.beta_decay))
         self.network.eval()
         samples, figures = dagger_rollout(self.network, self.expert, self.bank, indices, int(cfg.env.total_strokes),
-                                          probability, generator)
+                                          probability, generator, avoid_revisits=bool(cfg.model.avoid_revisits))
         self.network.train()
         self.dataset.add(samples, iteration)
         log_metrics(logger, {**figures, "dagger/beta": probability, "dagger/iteration": iteration,
@@ -185,6 +192,20 @@ class SamplePools:
         if "reference" not in batch.keys():
             batch["reference"] = self.bank["reference"][batch["reference_id"].squeeze(-1)]
         return batch
+
+
+def initial_network(cfg: DictConfig, device: torch.device) -> SketchQNetwork:
+    """The network pre-training starts from: fresh as ``model`` configures it, or, with
+    ``pretrain.init`` (a pre-training or agent checkpoint, relative to the repository), that
+    checkpoint's network, its architecture and weights (fine-tuning)."""
+    bf16, compile = use_bf16(cfg), bool(cfg.model.compile)
+    if cfg.pretrain.init is None:
+        return SketchQNetwork(make_qnetwork(cfg.model, cfg.env), bf16=bf16, compile=compile).to(device)
+    path = Path(cfg.pretrain.init)
+    path = path if path.is_absolute() else REPO_ROOT / path
+    if not path.is_file():
+        raise FileNotFoundError(f"pretrain.init={cfg.pretrain.init}: no checkpoint at {path}")
+    return load_agent(path, device, bf16=bf16, compile=compile).module[0].module.train()
 
 
 def run_pretraining(cfg: DictConfig, run_dir: Path) -> Path:
@@ -201,7 +222,7 @@ def run_pretraining(cfg: DictConfig, run_dir: Path) -> Path:
     torch.manual_seed(int(cfg.seed))
     device = torch.device(cfg.device)
 
-    network = SketchQNetwork(make_qnetwork(cfg.model, cfg.env), bf16=use_bf16(cfg), compile=bool(cfg.model.compile)).to(device)
+    network = initial_network(cfg, device)
     # The fused kernel updates all parameter tensors in one pass: ~6x faster than the default on CPU.
     optimizer = torch.optim.Adam(network.parameters(), lr=float(pretrain.lr), fused=True)
     start_epoch, metrics, history = 0, {}, []
@@ -222,15 +243,17 @@ def run_pretraining(cfg: DictConfig, run_dir: Path) -> Path:
     pools = SamplePools(cfg, run_dir, network)
     logger = make_logger(cfg, run_dir, "pretrain")
 
+    avoid_revisits = bool(cfg.model.avoid_revisits)
+
     def checkpoint(path: Path, epoch: int) -> None:
-        actor = make_qvalue_actor(network.qnet, device=device)
+        actor = make_qvalue_actor(network.qnet, device=device, avoid_revisits=avoid_revisits)
         save_checkpoint(path, {**agent_state(actor), "qnet": network.qnet.state_dict(), "optimizer": optimizer.state_dict(),
                                "epoch": epoch, "config": to_container(cfg), "metrics": metrics, "history": history})
 
     def evaluate(epoch: int) -> None:
         network.eval()
         row = {f"eval/heldout_{key}": value for key, value in action_accuracy(network, heldout).items()}
-        actor = make_qvalue_actor(network.qnet, device=device, bf16=network.bf16)
+        actor = make_qvalue_actor(network.qnet, device=device, bf16=network.bf16, avoid_revisits=avoid_revisits)
         row["eval/heldout_similarity"] = greedy_similarity(cfg, actor, heldout_references,
                                                            int(pretrain.total_strokes))["eval/similarity"]
         row.update(greedy_similarity(cfg, actor, references, int(pretrain.total_strokes)))
