@@ -180,7 +180,7 @@ def test_shipped_network_with_the_mask_never_ends_in_a_pen_up_loop(quickdraw_roo
     references = build_references(drawings, PAPER_CATEGORIES)
     checkpoint = Path(__file__).resolve().parents[1] / "checkpoints" / "pretrained_qnet.pt"
     env = SketchEnv(references, batch_size=len(references), pixel_strokes=150, total_strokes=150)
-    free = run_episodes(env, load_agent(checkpoint))
+    free = run_episodes(env, load_agent(checkpoint, avoid_revisits=False))
     masked = run_episodes(env, load_agent(checkpoint, avoid_revisits=True))
     assert free.pen_up_loop.any(), "these sketches make the unmasked network loop"
     assert not masked.pen_up_loop.any()

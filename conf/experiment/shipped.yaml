@@ -1,12 +1,15 @@
 # @package _global_
-# The shipped agent (checkpoints/agent_dqn.pt) in one command:
+# The shipped agent's recipe (checkpoints/agent_dqn.pt) in one command:
 #   python -m torchrl_sketch.train +experiment=shipped
 # Beyond the paper: the network also sees the reference patch, the remaining ink and the time left, and
 # the agent never makes a pen-up move back to where the pen has stood since the canvas last changed;
-# pre-training is DAgger with the closed-loop expert; Double-DQN keeps DQfD's large-margin loss on the
-# expert's action and a share of demonstrations, after calibrating the Q-head to the expert's returns,
-# rewards the similarity gain over the whole episode and keeps its best validation checkpoint.
+# pre-training is DAgger with the closed-loop expert, its rollouts following the mask; Double-DQN keeps
+# DQfD's large-margin loss on the expert's action and a share of demonstrations, after calibrating the
+# Q-head to the expert's returns, rewards the similarity gain over the whole episode and keeps its best
+# validation checkpoint.
 # Table 2's episode length, gamma, epsilon, replay size, batch, target period and strokes stay.
+# checkpoints/pretrained_qnet.pt is this DAgger run with rollouts that ignored the mask, then three
+# mask-following iterations from it (pretrain.init; checkpoints/README.md has both commands).
 threads: 2
 precision: auto
 stages:
