@@ -22,7 +22,8 @@ from hydra.errors import ConfigCompositionException
 from torchrl_sketch import canvas as cv
 from torchrl_sketch.config import ConfigError, compose_config
 from torchrl_sketch.data import available_categories, category_file, load_category, rasterize, split_drawings
-from torchrl_sketch.execute import commanded_canvas, resolve_path
+from torchrl_sketch.execute import commanded_canvas
+from torchrl_sketch.runs import repo_path
 from torchrl_sketch.models import load_classifier
 from torchrl_sketch.serve import create_app, serve_in_background
 
@@ -135,7 +136,7 @@ def test_info_lists_every_category_the_classifier_knows(server):
 @pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
 def test_guesses_name_what_was_drawn(server):
     """Held-out sketches (the classifier's test split) of ten everyday categories, three each."""
-    held_out = load_classifier(resolve_path(compose_config("serve").classifier.checkpoint))[1]["config"]["classifier"]["test_fraction"]
+    held_out = load_classifier(repo_path(compose_config("serve").classifier.checkpoint))[1]["config"]["classifier"]["test_fraction"]
     named, asked = 0, 0
     for category in EVERYDAY:
         for drawing in split_drawings(load_category(None, category), "test", held_out)[:3]:

@@ -21,7 +21,7 @@ from omegaconf import DictConfig, OmegaConf
 
 import torchrl_sketch.config  # noqa: F401  (registers the config schemas)
 from torchrl_sketch.evaluation import evaluate_agent
-from torchrl_sketch.runs import REPO_ROOT, start_run
+from torchrl_sketch.runs import repo_path, start_run
 
 HOW_TO_PRODUCE = {
     "checkpoint": "train an agent with `python -m torchrl_sketch.train` (it writes <run dir>/checkpoints/"
@@ -40,8 +40,7 @@ def input_file(cfg: DictConfig, key: str) -> Path | None:
     value = OmegaConf.select(cfg, key)
     if value in (None, ""):
         return None
-    path = Path(str(value))
-    path = path if path.is_absolute() else REPO_ROOT / path
+    path = repo_path(str(value))
     if not path.is_file():
         raise FileNotFoundError(f"{key}={value}: no file at {path}; {HOW_TO_PRODUCE[key]}")
     return path

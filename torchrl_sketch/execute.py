@@ -35,7 +35,7 @@ from torchrl_sketch.data import Drawing, build_references, drawing_to_canvas, lo
 from torchrl_sketch.data.images import read_sketch_file
 from torchrl_sketch.evaluation.figures import sketch_figure
 from torchrl_sketch.robot.outputs import pen_down_strokes
-from torchrl_sketch.runs import REPO_ROOT, start_run
+from torchrl_sketch.runs import repo_path, start_run
 
 log = logging.getLogger(__name__)
 
@@ -45,7 +45,7 @@ def agent_waypoints(drawing: Drawing, cfg: DictConfig) -> np.ndarray:
     """The greedy agent's pen positions while it redraws ``drawing`` for ``max_moves`` steps."""
     from torchrl_sketch.models import load_agent
 
-    return _episode_waypoints(drawing, cfg, lambda references: load_agent(resolve_path(cfg.checkpoint), cfg.device))
+    return _episode_waypoints(drawing, cfg, lambda references: load_agent(repo_path(cfg.checkpoint), cfg.device))
 
 
 def expert_waypoints(drawing: Drawing, cfg: DictConfig) -> np.ndarray:
@@ -73,12 +73,6 @@ def _episode_waypoints(drawing: Drawing, cfg: DictConfig, make_policy) -> np.nda
 
 # A policy maps the reference drawing and the run's config to waypoints (x, y, pen_down).
 POLICIES: dict[str, Callable[[Drawing, DictConfig], np.ndarray]] = {"agent": agent_waypoints, "expert": expert_waypoints}
-
-
-def resolve_path(value: str | Path) -> Path:
-    """Relative paths of the project's own files (checkpoint, URDF) are relative to the repository root."""
-    path = Path(value)
-    return path if path.is_absolute() else REPO_ROOT / path
 
 
 def load_waypoints_json(path: str | Path) -> tuple[int, np.ndarray]:

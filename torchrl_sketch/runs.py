@@ -21,6 +21,13 @@ import numpy as np
 import torch
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def repo_path(value: str | Path) -> Path:
+    """A path of the project's own files (checkpoints, URDFs): relative paths are relative to the
+    repository root, not the working directory."""
+    path = Path(value)
+    return path if path.is_absolute() else REPO_ROOT / path
 PACKAGES = ("torch", "torchrl", "tensordict", "numpy", "gymnasium", "hydra-core", "opencv-python-headless",
             "opencv-python", "sapien", "pytorch-kinematics")
 

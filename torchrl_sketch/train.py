@@ -22,15 +22,14 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 import torchrl_sketch.config  # noqa: F401  (registers the config schemas)
-from torchrl_sketch.runs import REPO_ROOT, start_run
+from torchrl_sketch.runs import repo_path, start_run
 
 
 def resolve_checkpoint(value) -> Path | None:
     """A stage's checkpoint setting as a path (relative paths are relative to the repository)."""
     if value in (None, False, ""):
         return None
-    path = Path(str(value))
-    return path if path.is_absolute() else REPO_ROOT / path
+    return repo_path(str(value))
 
 
 @hydra.main(config_path="../conf", config_name="train", version_base="1.3")

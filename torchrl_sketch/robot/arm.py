@@ -19,9 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
+from torchrl_sketch.runs import repo_path
+
 MARKER_LINK = "marker"
 TIP_LINK = "marker_tip"
-REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
 @dataclass(frozen=True)
@@ -81,7 +82,7 @@ class ArmSpec:
         return cls(
             name=values["name"],
             description=values["description"],
-            urdf=urdf if urdf.is_absolute() else REPO_ROOT / urdf,
+            urdf=repo_path(urdf),
             base_link=values["base_link"],
             flange_link=values["flange_link"],
             marker=MarkerMount(**{k: tuple(v) if isinstance(v, list) else v for k, v in values["marker"].items()}),

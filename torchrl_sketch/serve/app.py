@@ -35,7 +35,7 @@ from omegaconf import DictConfig
 from starlette.exceptions import HTTPException
 
 from torchrl_sketch.config import compose_config, group_options, validate
-from torchrl_sketch.execute import resolve_path
+from torchrl_sketch.runs import repo_path
 from torchrl_sketch.serve.jobs import QueueFull, RobotJobs
 from torchrl_sketch.serve.schema import DrawingLimits, DrawingRequest, ExecuteRequest, ValidationError, describe_errors
 from torchrl_sketch.serve.sketcher import BatchWorker, Busy, Redraw, Sketcher, png_base64
@@ -74,7 +74,7 @@ def create_app(cfg: DictConfig, run_dir: Path) -> FastAPI:
     torch.set_num_threads(cfg.threads)
     limits = DrawingLimits(**cfg.limits)
     sketcher = Sketcher(
-        resolve_path(cfg.checkpoint), resolve_path(cfg.classifier.checkpoint), cfg.max_moves, cfg.guesses, cfg.device, cfg.bf16
+        repo_path(cfg.checkpoint), repo_path(cfg.classifier.checkpoint), cfg.max_moves, cfg.guesses, cfg.device, cfg.bf16
     )
     def timing(batching: DictConfig) -> tuple:
         return batching.max_batch, batching.quiet_ms / 1e3, batching.max_wait_ms / 1e3, batching.max_pending

@@ -44,14 +44,8 @@ from torchrl_sketch.data import (
     split_drawings,
 )
 from torchrl_sketch.models.classifier import SketchClassifier, load_classifier, save_classifier
-from torchrl_sketch.runs import REPO_ROOT, git_commit
+from torchrl_sketch.runs import git_commit, repo_path
 
-
-
-def repo_path(path: str | Path) -> Path:
-    """Relative checkpoint paths are relative to the repository root (as ``stages.classifier``), not the cwd."""
-    path = Path(path)
-    return path if path.is_absolute() else REPO_ROOT / path
 
 
 def ink_order(int_strokes: Sequence[np.ndarray], canvas_size: int = CANVAS_SIZE) -> tuple[np.ndarray, ...]:

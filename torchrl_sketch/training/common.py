@@ -11,6 +11,9 @@ from torchrl.record.loggers import Logger, get_logger
 
 from torchrl_sketch.data import Drawing, build_references, drawing_to_canvas, first_split_drawings, paper_train_drawings
 from torchrl_sketch.envs import SketchEnv, run_episodes
+from torchrl_sketch.models import load_agent, make_qnetwork
+from torchrl_sketch.models.qnet import SketchQNetwork
+from torchrl_sketch.precision import use_bf16
 from torchrl_sketch.training.expert import SketchExpert, build_expert
 
 
@@ -42,6 +45,16 @@ def evaluation_references(cfg: DictConfig, per_category: int) -> TensorDict:
     """:func:`validation_drawings` as references, indexed in the train + test category order."""
     categories = [*cfg.data.train_categories, *cfg.data.test_categories]
     return build_references(validation_drawings(cfg, per_category), categories, cfg.data.canvas_size, cfg.data.margin)
+
+
+def starting_network(cfg: DictConfig, checkpoint: Path | None, device) -> SketchQNetwork:
+    """The Q-network a training stage starts from, in training mode: ``checkpoint``'s (a pre-training
+    or agent checkpoint: its architecture and weights), or without one a fresh network as ``model``
+    configures it; bf16 and ``torch.compile`` as ``precision`` and ``model.compile`` say."""
+    bf16, compile = use_bf16(cfg), bool(cfg.model.compile)
+    if checkpoint is None:
+        return SketchQNetwork(make_qnetwork(cfg.model, cfg.env), bf16=bf16, compile=compile).to(device)
+    return load_agent(checkpoint, device, bf16=bf16, compile=compile).module[0].module.train()
 
 
 def make_expert(cfg: DictConfig, references: TensorDict, drawings) -> SketchExpert:

@@ -20,7 +20,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 from torchrl_sketch.envs import SketchEnv
-from torchrl_sketch.models.qnet import OBSERVATION_KEYS, SketchQNetwork
+from torchrl_sketch.models.qnet import OBSERVATION_KEYS, SketchQNetwork, qvalue_actor_of
 from torchrl_sketch.runs import load_checkpoint, save_checkpoint
 from torchrl_sketch.training.expert import EXPERT_IN_KEYS, SketchExpert
 
@@ -59,13 +59,11 @@ def dagger_rollout(
     env = SketchEnv(references, batch_size=count, device=references.device, pixel_strokes=total_strokes,
                     total_strokes=total_strokes)
     td = env.reset(TensorDict(reference_index=indices.to(env.device), batch_size=[count], device=env.device))
+    actor = qvalue_actor_of(network, avoid_revisits)  # the agent's own argmax, mask and all
     steps, learner_steps, agreed = [], 0, 0
     for _ in range(total_strokes):
         label = expert(*(td[key] for key in EXPERT_IN_KEYS))
-        values = network(*(td[key] for key in OBSERVATION_KEYS))
-        if avoid_revisits:
-            values = values.masked_fill(~td["action_mask"], float("-inf"))
-        learner = values.argmax(-1)
+        learner = actor(td.select(*OBSERVATION_KEYS, "action_mask"))["action"]
         by_learner = torch.rand(count, generator=generator).to(env.device) >= expert_probability
         learner_steps += int(by_learner.sum())
         agreed += int((by_learner & (learner == label)).sum())

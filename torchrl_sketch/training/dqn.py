@@ -44,9 +44,8 @@ from torchrl.objectives import DQNLoss, HardUpdate
 
 from torchrl_sketch.config import to_container
 from torchrl_sketch.envs import SketchEnv
-from torchrl_sketch.models import agent_state, load_agent, load_classifier_reward, make_qnetwork, make_qvalue_actor
+from torchrl_sketch.models import agent_state, load_classifier_reward
 from torchrl_sketch.models.qnet import OBSERVATION_KEYS, qvalue_actor_of
-from torchrl_sketch.precision import use_bf16
 from torchrl_sketch.runs import load_checkpoint, save_checkpoint
 from torchrl_sketch.training.common import (
     evaluation_references,
@@ -54,6 +53,7 @@ from torchrl_sketch.training.common import (
     log_metrics,
     make_expert,
     make_logger,
+    starting_network,
     training_references,
 )
 from torchrl_sketch.training.dqfd import (
@@ -209,12 +209,8 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
     references = references.to(device)
 
     # ---- model: the pre-trained Q-network, then epsilon-greedy exploration around it
-    compile = bool(cfg.model.compile)
-    bf16 = use_bf16(cfg)
     avoid_revisits = bool(cfg.model.avoid_revisits)
-    network = (load_agent(pretrained, device, bf16=bf16, compile=compile) if pretrained is not None
-               else make_qvalue_actor(make_qnetwork(cfg.model, cfg.env), device=device, bf16=bf16,
-                                      compile=compile)).module[0].module.train()
+    network = starting_network(cfg, pretrained, device)
     # Two actors over one network: the agent (its argmax follows "action_mask" with model.avoid_revisits)
     # and the loss's, which reads every action's Q-value.
     actor, value_actor = qvalue_actor_of(network, avoid_revisits), qvalue_actor_of(network, False)

@@ -51,18 +51,16 @@ from torchrl_sketch.models.qnet import (
     OBSERVATION_KEYS,
     SketchQNetwork,
     agent_state,
-    load_agent,
-    make_qnetwork,
     make_qvalue_actor,
 )
-from torchrl_sketch.precision import use_bf16
-from torchrl_sketch.runs import REPO_ROOT, load_checkpoint, save_checkpoint
+from torchrl_sketch.runs import load_checkpoint, repo_path, save_checkpoint
 from torchrl_sketch.training.common import (
     evaluation_references,
     greedy_similarity,
     log_metrics,
     make_expert,
     make_logger,
+    starting_network,
     training_references,
 )
 from torchrl_sketch.training.dagger import AggregatedDataset, beta, dagger_rollout
@@ -194,18 +192,15 @@ class SamplePools:
         return batch
 
 
-def initial_network(cfg: DictConfig, device: torch.device) -> SketchQNetwork:
-    """The network pre-training starts from: fresh as ``model`` configures it, or, with
-    ``pretrain.init`` (a pre-training or agent checkpoint, relative to the repository), that
-    checkpoint's network, its architecture and weights (fine-tuning)."""
-    bf16, compile = use_bf16(cfg), bool(cfg.model.compile)
+def init_checkpoint(cfg: DictConfig) -> Path | None:
+    """``pretrain.init`` (relative to the repository) as an existing file, or ``None``: fine-tuning
+    starts from that checkpoint's network."""
     if cfg.pretrain.init is None:
-        return SketchQNetwork(make_qnetwork(cfg.model, cfg.env), bf16=bf16, compile=compile).to(device)
-    path = Path(cfg.pretrain.init)
-    path = path if path.is_absolute() else REPO_ROOT / path
+        return None
+    path = repo_path(cfg.pretrain.init)
     if not path.is_file():
         raise FileNotFoundError(f"pretrain.init={cfg.pretrain.init}: no checkpoint at {path}")
-    return load_agent(path, device, bf16=bf16, compile=compile).module[0].module.train()
+    return path
 
 
 def run_pretraining(cfg: DictConfig, run_dir: Path) -> Path:
@@ -222,7 +217,7 @@ def run_pretraining(cfg: DictConfig, run_dir: Path) -> Path:
     torch.manual_seed(int(cfg.seed))
     device = torch.device(cfg.device)
 
-    network = initial_network(cfg, device)
+    network = starting_network(cfg, init_checkpoint(cfg), device)
     # The fused kernel updates all parameter tensors in one pass: ~6x faster than the default on CPU.
     optimizer = torch.optim.Adam(network.parameters(), lr=float(pretrain.lr), fused=True)
     start_epoch, metrics, history = 0, {}, []
