@@ -4,12 +4,12 @@
 # Beyond the paper: the network also sees the reference patch, the remaining ink and the time left, and
 # the agent never makes a pen-up move back to where the pen has stood since the canvas last changed;
 # pre-training is DAgger with the closed-loop expert, its rollouts following the mask; Double-DQN keeps
-# DQfD's large-margin loss on the expert's action and a share of demonstrations, after calibrating the
-# Q-head to the expert's returns, rewards the similarity gain over the whole episode and keeps its best
-# validation checkpoint.
-# Table 2's episode length, gamma, epsilon, replay size, batch, target period and strokes stay.
-# checkpoints/pretrained_qnet.pt is this DAgger run with rollouts that ignored the mask, then three
-# mask-following iterations from it (pretrain.init; checkpoints/README.md has both commands).
+# DQfD's large-margin loss on the demonstrations' expert action and a share of demonstrations, after
+# calibrating the Q-head to the expert's returns, discounts by 0.99, rewards the similarity gain over the
+# whole episode and keeps its best validation checkpoint.
+# Table 2's episode length, epsilon, replay size, batch, target period and strokes stay.
+# checkpoints/pretrained_qnet.pt is this DAgger run with rollouts that ignored the mask, then six
+# mask-following iterations from it in two runs (pretrain.init; checkpoints/README.md has the commands).
 threads: 2
 precision: auto
 stages:
@@ -43,13 +43,15 @@ dqn:
                             # validation similarity down as the margin annealed (docs/results.md, Ablations)
   max_total_strokes: 150000 # Table 2's 15e4 strokes
   updates_per_batch: 16     # one update per 8 strokes
+  gamma: 0.99               # Table 2: 0.9. With 0.99 the validation similarity held its start; with 0.9 it fell
+                            # 0.5-0.6 points within 10e3 strokes in each of three seeds (docs/results.md)
   warmup_frames: 2000
   n_steps: 1                # 3-step returns held the start but gained less (docs/results.md, Ablations)
   loss_function: smooth_l1  # Huber TD error: bounded gradients while the values are still being learnt
   margin:
     weight: 10.0            # DQfD's large-margin loss on the demonstrations, all along
-    agent_weight: 10.0      # on the agent's own transitions labelled by the expert: DAgger's labels at first,
-    agent_weight_end: 0.0   # annealed away, so TD decides in the end where the returns disagree with the expert
+    agent_weight: 0.0       # none on the agent's own transitions (DQfD), so TD decides there
+    agent_weight_end: 0.0
     margin: 0.8
   demonstrations:
     share: 0.25
