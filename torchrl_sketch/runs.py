@@ -28,6 +28,8 @@ def repo_path(value: str | Path) -> Path:
     repository root, not the working directory."""
     path = Path(value)
     return path if path.is_absolute() else REPO_ROOT / path
+
+
 PACKAGES = ("torch", "torchrl", "tensordict", "numpy", "gymnasium", "hydra-core", "opencv-python-headless",
             "opencv-python", "sapien", "pytorch-kinematics")
 

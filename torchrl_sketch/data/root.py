@@ -22,9 +22,9 @@ from pathlib import Path
 
 from torchrl_sketch.data.drawing import Drawing
 from torchrl_sketch.data.formats import IterStats, iter_drawings
+from torchrl_sketch.runs import REPO_ROOT
 
 ROOT_ENV_VAR = "QUICKDRAW_ROOT"
-REPO_ROOT = Path(__file__).resolve().parents[2]
 SHARED_ROOT = REPO_ROOT.parent / "shared" / "data" / "quickdraw"
 SAMPLE_ROOT = Path(__file__).resolve().parent / "sample"
 """The packaged sample (``sample/README.md``: which drawings, licence)."""

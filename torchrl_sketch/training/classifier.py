@@ -47,7 +47,6 @@ from torchrl_sketch.models.classifier import SketchClassifier, load_classifier, 
 from torchrl_sketch.runs import git_commit, repo_path
 
 
-
 def ink_order(int_strokes: Sequence[np.ndarray], canvas_size: int = CANVAS_SIZE) -> tuple[np.ndarray, ...]:
     """When each pixel of a reference gets inked if the environment's pen retraces it.
 
