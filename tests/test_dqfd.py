@@ -23,7 +23,7 @@ from torchrl_sketch.training.dqfd import (
     large_margin_terms,
     monte_carlo_returns,
 )
-from torchrl_sketch.training.dqn import run_dqn
+from torchrl_sketch.training.dqn import load_replay_state, make_replay_buffer, replay_state, run_dqn
 from torchrl_sketch.training.expert import EXPERT_IN_KEYS, build_expert, expert_policy
 
 torch.set_num_threads(1)
@@ -164,6 +164,11 @@ def test_margin_loss_and_n_step_target_match_a_hand_computation(sketches):
     assert terms[1].item() == 0.0 and terms[3].item() == 0.0, "no label, no margin term"
     (weights * terms).mean().backward()
     assert q_grad.grad[[1, 3]].abs().sum().item() == 0.0 and q_grad.grad[[0, 2]].abs().sum().item() > 0
+    # Prioritized replay: each sample's |TD error| goes back as its priority, its importance weight scales its TD term.
+    assert torch.allclose(td["td_error"], (chosen - target).abs(), rtol=1e-4)
+    importance = torch.tensor([1.0, 0.25, 0.5, 0.0])
+    weighted_td = loss_module(td.clone().set("priority_weight", importance))["loss_td"]
+    assert weighted_td.item() == pytest.approx((importance * (chosen - target).square()).mean().item(), rel=1e-4)
     without = loss_module(td.exclude("margin_weight"))
     assert "loss_margin" not in without.keys() and without["loss"].item() == pytest.approx(td_loss.item(), rel=1e-4)
     leading = torch.zeros(1, 5)
@@ -245,6 +250,28 @@ def test_target_network_syncs_every_target_update_strokes(tmp_path, target_updat
               if key.startswith("target_value_network_params")}
     in_sync = all(torch.equal(online[key], target[key]) for key in online)
     assert in_sync == (256 % target_update == 0), "a sync lands on the last batch only when 256 is a multiple"
+
+
+@pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
+def test_prioritized_replay_learns_priorities_that_survive_a_weights_only_checkpoint(tmp_path):
+    """``dqn.prioritized.enabled``: TD errors replace the first-seen priority, and a resumed run draws
+    from the same priorities (the checkpoint keeps the sampler's trees as tensors)."""
+    cfg = compose_config("train", ["+experiment=smoke", "dqn.prioritized.enabled=true", "logger.backend=null"])
+    state = load_checkpoint(run_dqn(cfg, tmp_path, None, compose_path(cfg.stages.classifier)))  # weights_only
+    leaves = state["buffer"]["_sampler"]["_sum_tree"][: cfg.dqn.buffer_size]
+    assert isinstance(leaves, torch.Tensor) and leaves.unique().numel() > 10, "priorities follow the TD errors"
+    assert state["updates"] == 256 // 32 * 4
+
+    buffer = make_replay_buffer(cfg, int(cfg.dqn.buffer_size), torch.device("cpu"), prioritized=True)
+    load_replay_state(buffer, state["buffer"])
+    assert torch.equal(replay_state(buffer)["_sampler"]["_sum_tree"], state["buffer"]["_sampler"]["_sum_tree"])
+    torch.manual_seed(0)
+    sample = buffer.sample(4096)
+    drawn = torch.bincount(sample["index"][:, 0] * 4 + sample["index"][:, 1], minlength=cfg.dqn.buffer_size).float()
+    expected = leaves / leaves.sum() * 4096
+    busiest = expected.argmax()
+    assert drawn[busiest] > 2 * expected.mean(), "the highest priority is drawn far more often than the average"
+    assert (sample["priority_weight"] <= 1).all() and sample["priority_weight"].min() < 1
 
 
 def compose_path(value):

@@ -236,6 +236,14 @@ class StateValueConfig:
 
 
 @dataclass
+class PrioritizedReplayConfig:
+    enabled: bool = MISSING
+    alpha: float = MISSING
+    beta: float = MISSING
+    beta_end: float = MISSING
+
+
+@dataclass
 class DQNEvalConfig:
     interval: int = MISSING
     sketches_per_category: int = MISSING
@@ -261,6 +269,7 @@ class DQNConfig:
     demonstrations: DemonstrationsConfig = MISSING
     calibration: CalibrationConfig = MISSING
     state_value: StateValueConfig = MISSING
+    prioritized: PrioritizedReplayConfig = MISSING
     checkpoint_interval: int = MISSING
     eval: DQNEvalConfig = MISSING
 
@@ -495,7 +504,7 @@ POSITIVE = (
 )
 NON_NEGATIVE = (
     "data.margin", "dqn.warmup_frames", "dqn.td_weight", "dqn.state_value.fit_steps", "dqn.margin.weight", "dqn.margin.agent_weight",
-    "dqn.margin.agent_weight_end", "dqn.margin.margin", "dqn.calibration.ridge",
+    "dqn.margin.agent_weight_end", "dqn.margin.margin", "dqn.calibration.ridge", "dqn.prioritized.alpha",
     "env.step_penalty", "env.pixel_strokes", "dqn.pixel_strokes", "collector.init_random_frames",
     "collector.num_workers", "classifier.train.weight_decay", "classifier.augment.max_shift",
     "classifier.augment.stroke_jitter", "classifier.augment.max_scale", "classifier.augment.max_rotation_deg",
@@ -503,7 +512,8 @@ NON_NEGATIVE = (
     "batching.classify.quiet_ms", "batching.classify.max_wait_ms",
 )
 PROBABILITIES = (
-    "data.test_fraction", "data.val_fraction", "dqn.gamma", "dqn.epsilon", "dqn.demonstrations.share", "classifier.test_fraction", "classifier.model.dropout",
+    "data.test_fraction", "data.val_fraction", "dqn.gamma", "dqn.epsilon", "dqn.demonstrations.share", "dqn.prioritized.beta",
+    "dqn.prioritized.beta_end", "classifier.test_fraction", "classifier.model.dropout",
     "classifier.augment.truncate_prob", "classifier.augment.stroke_prefix_prob", "classifier.augment.empty_prob",
     "classifier.augment.stroke_dropout",
     "classifier.eval.prefix_fraction", "pretrain.style.lift_probability", "pretrain.style.turn_probability",

@@ -41,3 +41,8 @@ state_value:                # a separate V(s) added to every Q-value in the TD e
   lr: 1.0e-4                # V's learning rate (the Q-network keeps optim.lr)
   fit_steps: 0              # before TD: Adam steps regressing V + Q(s, a) on the Monte-Carlo returns of the
   fit_lr: 1.0e-3            # greedy agent's own episodes (and the demonstrations), at this learning rate
+prioritized:                # prioritized replay of the agent's transitions (Schaul et al. 2016), beyond the paper:
+  enabled: false            # drawn in proportion to |TD error| ** alpha, new ones at the largest priority so far;
+  alpha: 0.6                # the demonstrations stay uniform
+  beta: 0.4                 # importance-weight exponent at the start, annealed linearly to beta_end by
+  beta_end: 1.0             # max_total_strokes

@@ -50,8 +50,10 @@ class DQfDLoss(DQNLoss):
     ``n_steps`` later, so the target is ``r + gamma**n_steps * (1 - terminated) * Q_target(s', argmax_a Q(s', a))``.
     The margin term is ``mean_i w_i J_E(s_i)`` with ``w_i`` the sample's ``"margin_weight"`` (no
     key: no margin term); the TD term is weighted by ``td_weight``. With ``n_steps=1``, ``td_weight=1``
-    and no margin this is exactly ``DQNLoss(double_dqn=True)``. Returns ``"loss"`` (what to minimise),
-    ``"loss_td"`` (unweighted) and ``"loss_margin"``.
+    and no margin this is exactly ``DQNLoss(double_dqn=True)``. A sample's ``"priority_weight"`` (prioritized
+    replay's importance weight) scales its TD term. Returns ``"loss"`` (what to minimise), ``"loss_td"``
+    (before ``td_weight``) and ``"loss_margin"``, and writes each sample's ``|TD error|`` into the input
+    as ``"td_error"``, the priority it goes back to the buffer with.
     """
 
     def __init__(self, value_network, *, gamma: float, n_steps: int, margin: float, loss_function: str,
@@ -95,7 +97,10 @@ class DQfDLoss(DQNLoss):
             reward = tensordict.get(("next", "reward")).squeeze(-1)
             alive = 1.0 - tensordict.get(("next", "terminated")).squeeze(-1).float()
             target = reward + self.bootstrap_discount * alive * next_value
-        loss_td = distance_loss(chosen, target, self.loss_function).mean()
+        td_terms = distance_loss(chosen, target, self.loss_function)
+        tensordict.set("td_error", (chosen - target).detach().abs())  # prioritized replay's new priorities
+        importance = tensordict.get("priority_weight", None)
+        loss_td = td_terms.mean() if importance is None else (importance * td_terms).mean()
         out = {"loss_td": loss_td.detach()}
         loss = self.td_weight * loss_td
         weights = tensordict.get("margin_weight", None)

@@ -18,7 +18,10 @@ collected (``margin.agent_weight`` -> ``margin.agent_weight_end``), and a calibr
 to the expert's (or the greedy agent's own) Monte-Carlo returns before the first TD step that leaves
 the greedy policy unchanged (``calibration.enabled``, ``calibration.source``), a TD weight beside
 the margin's (``td_weight``), and a separate state-value network inside the TD error that absorbs
-the per-state part of it (``state_value``).
+the per-state part of it (``state_value``), and prioritized replay of the agent's transitions
+(Schaul et al., 2016; TorchRL's ``TensorDictPrioritizedReplayBuffer``): sampled in proportion to
+``|TD error| ** alpha``, each weighted by its importance weight, ``beta`` annealed to ``beta_end``
+(``prioritized``).
 
 Checkpoints are atomic and carry everything needed to resume with the same step count; every
 ``eval.interval`` strokes the greedy agent redraws the validation sketches (``eval/similarity``),
@@ -37,7 +40,7 @@ from omegaconf import DictConfig
 from tensordict import TensorDict
 from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.data import LazyTensorStorage, PrioritizedSampler, ReplayBuffer, TensorDictPrioritizedReplayBuffer
 from torchrl.envs.transforms import MultiStepTransform
 from torchrl.modules import EGreedyModule
 from torchrl.objectives import DQNLoss, HardUpdate
@@ -94,11 +97,51 @@ class _EnvFactory:
         return make_env(self.cfg, self.references, theta, device, self.seed, self.batch_size)
 
 
-def make_replay_buffer(cfg: DictConfig, capacity: int, device: torch.device) -> ReplayBuffer:
-    """Uniform replay over ``[capacity / envs, envs]`` transitions, n-step returns when ``dqn.n_steps > 1``."""
+def make_replay_buffer(cfg: DictConfig, capacity: int, device: torch.device, prioritized: bool = False) -> ReplayBuffer:
+    """Replay over ``[capacity / envs, envs]`` transitions, n-step returns when ``dqn.n_steps > 1``.
+
+    Uniform, or with ``prioritized`` in proportion to ``|TD error| ** dqn.prioritized.alpha`` (new
+    transitions at the largest priority so far); its samples then carry ``"index"`` and
+    ``"priority_weight"``, and the loss's ``"td_error"`` goes back with ``update_tensordict_priority``.
+    """
     transform = MultiStepTransform(int(cfg.dqn.n_steps), float(cfg.dqn.gamma)) if cfg.dqn.n_steps > 1 else None
-    return ReplayBuffer(storage=LazyTensorStorage(capacity, ndim=2, device=device), transform=transform,
-                        batch_size=int(cfg.dqn.batch_size))
+    storage = LazyTensorStorage(capacity, ndim=2, device=device)
+    if prioritized:
+        return TensorDictPrioritizedReplayBuffer(
+            alpha=float(cfg.dqn.prioritized.alpha), beta=float(cfg.dqn.prioritized.beta), priority_key="td_error",
+            storage=storage, transform=transform, batch_size=int(cfg.dqn.batch_size))
+    return ReplayBuffer(storage=storage, transform=transform, batch_size=int(cfg.dqn.batch_size))
+
+
+TREES = ("_sum_tree", "_min_tree")
+"""A prioritized sampler's segment trees: C++ objects that ``weights_only`` loading refuses."""
+
+
+def replay_state(buffer: ReplayBuffer) -> dict:
+    """``buffer.state_dict()``, a prioritized sampler's segment trees as tensors of their leaves, so that
+    the checkpoint still loads with ``weights_only``."""
+    state = buffer.state_dict()
+    if isinstance(buffer.sampler, PrioritizedSampler):
+        leaves = torch.arange(buffer.sampler.max_size)
+        state["_sampler"] = {**state["_sampler"], **{key: state["_sampler"][key].at(leaves) for key in TREES}}
+    return state
+
+
+def load_replay_state(buffer: ReplayBuffer, state: dict) -> None:
+    """Inverse of :func:`replay_state`: the leaves go back into segment trees of the buffer's own type."""
+    if isinstance(buffer.sampler, PrioritizedSampler):
+        trees = buffer.state_dict()["_sampler"]  # fresh copies of the sampler's (empty) trees
+        leaves = torch.arange(buffer.sampler.max_size)
+        for key in TREES:
+            trees[key].update(leaves, state["_sampler"][key])
+        state = {**state, "_sampler": {**state["_sampler"], **{key: trees[key] for key in TREES}}}
+    buffer.load_state_dict(state)
+
+
+def importance_beta(cfg: DictConfig, frames: int) -> float:
+    """Prioritized replay's importance exponent after ``frames`` strokes: linear from ``beta`` to ``beta_end``."""
+    replay, progress = cfg.dqn.prioritized, min(frames / cfg.dqn.max_total_strokes, 1.0)
+    return float(replay.beta + (replay.beta_end - replay.beta) * progress)
 
 
 def uses_margin(cfg: DictConfig) -> bool:
@@ -128,7 +171,7 @@ def make_loss(cfg: DictConfig, actor, action_spec) -> DQNLoss:
     """
     dqn = cfg.dqn
     plain = (dqn.n_steps == 1 and not uses_margin(cfg) and dqn.td_weight == 1 and not dqn.state_value.enabled
-             and not cfg.model.avoid_revisits)
+             and not cfg.model.avoid_revisits and not dqn.prioritized.enabled)
     if plain:
         loss = DQNLoss(actor, loss_function=dqn.loss_function.value, delay_value=True, double_dqn=True,
                        action_space=action_spec)
@@ -232,7 +275,8 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
             loss_module.sync_state_value()
 
     # ---- replay: the agent's transitions; the expert's in their own buffer, sampled at a fixed share
-    buffer = make_replay_buffer(cfg, int(dqn.buffer_size), device)
+    prioritized = bool(dqn.prioritized.enabled)
+    buffer = make_replay_buffer(cfg, int(dqn.buffer_size), device, prioritized)
     demo_share = round(float(dqn.demonstrations.share) * int(dqn.batch_size))
     generator = torch.Generator().manual_seed(int(cfg.seed))
     logger = make_logger(cfg, run_dir, "dqn")
@@ -252,7 +296,7 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
         state = load_checkpoint(checkpoint_path, device)
         loss_module.load_state_dict(state["loss"])
         optimizer.load_state_dict(state["optimizer"])
-        buffer.load_state_dict(state["buffer"])
+        load_replay_state(buffer, state["buffer"])
         frames, updates, syncs, history = state["frames"], state["updates"], state["syncs"], state["history"]
         best = state["best_similarity"]
         torch.set_rng_state(state["rng"])
@@ -292,7 +336,7 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
     def checkpoint() -> None:
         save_checkpoint(checkpoint_path, {
             **agent_state(actor), "loss": loss_module.state_dict(), "optimizer": optimizer.state_dict(),
-            "buffer": buffer.state_dict(), "frames": frames, "updates": updates, "syncs": syncs, "history": history,
+            "buffer": replay_state(buffer), "frames": frames, "updates": updates, "syncs": syncs, "history": history,
             "best_similarity": best, "rng": torch.get_rng_state(), "generator": generator.get_state(),
             "categories": categories, "config": to_container(cfg),
         })
@@ -329,17 +373,27 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
         losses = []
         if frames >= dqn.warmup_frames:
             agent_weight = agent_margin_weight(cfg, frames)
+            if prioritized:
+                buffer.sampler.beta = importance_beta(cfg, frames)
             for _ in range(dqn.updates_per_batch):
-                sample = buffer.sample(agent_share)
-                sample = margin_sample(sample, agent_weight, labelled) if margin_on else sample.select(*LOSS_KEYS)
+                drawn = buffer.sample(agent_share)
+                sample = margin_sample(drawn, agent_weight, labelled) if margin_on else drawn.select(*LOSS_KEYS)
+                if prioritized:
+                    sample["priority_weight"] = drawn["priority_weight"]
                 if demo_buffer is not None:
                     demo = demo_buffer.sample(demo_share)
                     demo = margin_sample(demo, float(dqn.margin.weight), True) if margin_on else demo.select(*LOSS_KEYS)
+                    if prioritized:  # the demonstrations are drawn uniformly: importance weight 1
+                        demo["priority_weight"] = torch.ones(demo.shape, device=demo.device)
                     sample = torch.cat([sample, demo])
-                loss = loss_module(sample.to(device))
+                sample = sample.to(device)
+                loss = loss_module(sample)
                 optimizer.zero_grad(set_to_none=True)
                 loss["loss"].backward()
                 optimizer.step()
+                if prioritized:  # the agent's rows lead the batch
+                    drawn["td_error"] = sample["td_error"][:agent_share].to(drawn.device)
+                    buffer.update_tensordict_priority(drawn)
                 losses.append(loss.detach())
                 updates += 1
         while syncs < frames // dqn.target_update:  # the paper counts the target period in strokes
