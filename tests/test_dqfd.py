@@ -267,7 +267,8 @@ def test_prioritized_replay_learns_priorities_that_survive_a_weights_only_checkp
     assert torch.equal(replay_state(buffer)["_sampler"]["_sum_tree"], state["buffer"]["_sampler"]["_sum_tree"])
     torch.manual_seed(0)
     sample = buffer.sample(4096)
-    drawn = torch.bincount(sample["index"][:, 0] * 4 + sample["index"][:, 1], minlength=cfg.dqn.buffer_size).float()
+    flat_index = sample["index"][:, 0] * cfg.collector.num_envs + sample["index"][:, 1]  # storage [rows, envs]
+    drawn = torch.bincount(flat_index, minlength=cfg.dqn.buffer_size).float()
     expected = leaves / leaves.sum() * 4096
     busiest = expected.argmax()
     assert drawn[busiest] > 2 * expected.mean(), "the highest priority is drawn far more often than the average"

@@ -130,7 +130,7 @@ def replay_state(buffer: ReplayBuffer) -> dict:
 def load_replay_state(buffer: ReplayBuffer, state: dict) -> None:
     """Inverse of :func:`replay_state`: the leaves go back into segment trees of the buffer's own type."""
     if isinstance(buffer.sampler, PrioritizedSampler):
-        trees = buffer.state_dict()["_sampler"]  # fresh copies of the sampler's (empty) trees
+        trees = buffer.sampler.state_dict()  # fresh copies of the sampler's (empty) trees
         leaves = torch.arange(buffer.sampler.max_size)
         for key in TREES:
             trees[key].update(leaves, state["_sampler"][key])
