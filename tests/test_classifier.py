@@ -243,6 +243,7 @@ def test_shipped_checkpoint_recognises_full_test_sketches_of_its_categories():
 
 
 # ------------------------------------------------------------------------------ every category
+@pytest.mark.usefixtures("quickdraw_root")  # bicycle is not among the package's sample categories
 def test_augmented_canvases_leave_out_whole_strokes_and_move_the_rest():
     drawings = load_category(None, "bicycle", limit=6)
     strokes = [canvas.fit_to_canvas(d.strokes) for d in drawings]
