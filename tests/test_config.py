@@ -47,6 +47,12 @@ def test_out_of_range_values_are_all_listed():
     assert "device='gpu'" in message
 
 
+def test_dagger_refinements_need_a_dagger_network():
+    with pytest.raises(ConfigError, match=r"pretrain.dagger.refine.runs=2 refines a DAgger network, but pretrain.source=random_strokes"):
+        compose_config("train", ["pretrain.dagger.refine.runs=2"])
+    compose_config("train", ["pretrain.dagger.refine.runs=2", "pretrain.source=dagger"])
+
+
 def test_the_command_line_fails_before_loading_any_data(tmp_path):
     """A bad override stops the real entry point at once, even with no data root at all."""
     result = subprocess.run(

@@ -94,6 +94,9 @@ def test_smoke_experiment_trains_checkpoints_and_evaluates(tmp_path):
     info = json.loads((tmp_path / "run_info.json").read_text())
     assert info["seed"] == 0 and info["versions"]["torchrl"] and "commit" in info["git"]
     assert info["config"]["dqn"]["max_total_strokes"] == 256
+    assert info["machine"]["cores"] >= 1
+    assert set(info["stage_seconds"]) == {"pretrain", "dqn", "evaluate"}  # the shipped classifier: no stage
+    assert all(seconds > 0 for seconds in info["stage_seconds"].values())
     state = load_checkpoint(tmp_path / "checkpoints" / "dqn_last.pt")
     assert state["frames"] == 256 and state["updates"] == 256 // 32 * 4
     assert (tmp_path / "checkpoints" / "pretrain.pt").is_file()
@@ -179,10 +182,19 @@ def test_smoke_pipeline_with_dagger_and_every_dqfd_switch(tmp_path):
                         "model.time_features=true", "dqn.n_steps=3", "dqn.margin.weight=10", "dqn.margin.agent_weight=10",
                         "dqn.margin.agent_weight_end=0", "dqn.eval.keep_best=true", "dqn.demonstrations.share=0.25",
                         "dqn.demonstrations.episodes=4", "dqn.calibration.enabled=true", "dqn.warmup_frames=64",
-                        "stages.evaluate=false")
+                        "pretrain.dagger.refine.runs=1", "pretrain.dagger.refine.iterations=1",
+                        "pretrain.dagger.refine.epochs=10", "stages.evaluate=false")
     output, _ = process.communicate(timeout=600)
     assert process.returncode == 0, output
     assert sorted(p.name for p in (tmp_path / "dagger").iterdir()) == ["iteration_0.pt", "iteration_1.pt"]
+    # The refinement: from the first run's network, the learner alone, its own schedule; Double-DQN starts from it.
+    refined = load_checkpoint(tmp_path / "refine_1" / "checkpoints" / "pretrain.pt")
+    assert refined["config"]["pretrain"]["init"] == str(tmp_path / "checkpoints" / "pretrain.pt")
+    assert refined["epoch"] == 10 and refined["config"]["pretrain"]["lr"] == 5e-5
+    assert sorted(p.name for p in (tmp_path / "refine_1" / "dagger").iterdir()) == ["iteration_0.pt"]
+    learner_share = (tmp_path / "refine_1" / "logs" / "pretrain" / "scalars" / "dagger" / "learner_share.csv").read_text()
+    assert float(learner_share.split(",")[1]) == 1.0, "beta 0: every move is the learner's"
+    assert f"pre-trained network: {tmp_path / 'refine_1' / 'checkpoints' / 'pretrain.pt'}" in output
     scalars = tmp_path / "logs" / "dqn" / "scalars"
     rms_before, rms_after = (float((scalars / "calibration" / f"rms_{when}.csv").read_text().split(",")[1])
                              for when in ("before", "after"))

@@ -172,12 +172,22 @@ class PretrainEvalConfig:
 
 
 @dataclass
+class DaggerRefineConfig:
+    runs: int = MISSING
+    iterations: int = MISSING
+    epochs: int = MISSING
+    lr: float = MISSING
+    lr_end: float = MISSING
+
+
+@dataclass
 class DaggerConfig:
     iterations: int = MISSING
     rollouts_per_iteration: int = MISSING
     beta_start: float = MISSING
     beta_decay: float = MISSING
     dataset_cap: int = MISSING
+    refine: DaggerRefineConfig = MISSING
 
 
 @dataclass
@@ -492,7 +502,8 @@ POSITIVE = (
     "pretrain.references_per_refresh", "pretrain.refresh_every", "pretrain.log_interval",
     "pretrain.checkpoint_interval", "pretrain.eval.interval", "pretrain.eval.heldout_references",
     "pretrain.eval.sketches_per_category", "pretrain.dagger.iterations", "pretrain.dagger.rollouts_per_iteration",
-    "pretrain.dagger.dataset_cap", "expert.min_gain", "collector.num_envs",
+    "pretrain.dagger.dataset_cap", "pretrain.dagger.refine.iterations", "pretrain.dagger.refine.epochs",
+    "pretrain.dagger.refine.lr", "pretrain.dagger.refine.lr_end", "expert.min_gain", "collector.num_envs",
     "collector.frames_per_batch", "logger.log_interval", "eval.per_category", "classifier.train.steps",
     "classifier.train.batch_size", "classifier.train.lr", "classifier.eval.batch_size",
     "data.limit_per_category", "classifier.max_per_category", "classifier.model.input_pool",
@@ -504,7 +515,7 @@ POSITIVE = (
 )
 NON_NEGATIVE = (
     "data.margin", "dqn.warmup_frames", "dqn.td_weight", "dqn.state_value.fit_steps", "dqn.margin.weight", "dqn.margin.agent_weight",
-    "dqn.margin.agent_weight_end", "dqn.margin.margin", "dqn.calibration.ridge", "dqn.prioritized.alpha",
+    "dqn.margin.agent_weight_end", "dqn.margin.margin", "pretrain.dagger.refine.runs", "dqn.calibration.ridge", "dqn.prioritized.alpha",
     "env.step_penalty", "env.pixel_strokes", "dqn.pixel_strokes", "collector.init_random_frames",
     "collector.num_workers", "classifier.train.weight_decay", "classifier.augment.max_shift",
     "classifier.augment.stroke_jitter", "classifier.augment.max_scale", "classifier.augment.max_rotation_deg",
@@ -538,6 +549,11 @@ def validate(cfg: DictConfig) -> DictConfig:
     if pixel is not None and total is not None and pixel > total:
         errors.append(f"env.pixel_strokes={pixel} > env.total_strokes={total} (from dqn.*): the pixel-reward steps "
                       "are the first part of an episode, so expected pixel_strokes <= total_strokes")
+    refine_runs, source = OmegaConf.select(cfg, "pretrain.dagger.refine.runs"), OmegaConf.select(cfg, "pretrain.source")
+    source = getattr(source, "value", source)
+    if refine_runs and source is not None and source != PretrainSource.dagger.value:
+        errors.append(f"pretrain.dagger.refine.runs={refine_runs} refines a DAgger network, but pretrain.source={source}: "
+                      "expected pretrain.source=dagger or pretrain.dagger.refine.runs=0")
     canvas_size = OmegaConf.select(cfg, "data.canvas_size")
     if canvas_size is not None and canvas_size < 36:
         errors.append(f"data.canvas_size={canvas_size}: the global network of Table 1 needs at least 36 pixels")

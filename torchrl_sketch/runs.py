@@ -62,6 +62,16 @@ def package_versions() -> dict[str, str | None]:
     return versions
 
 
+def machine() -> dict[str, Any]:
+    """The CPU model and core count: speed figures from a run only compare on the same machine."""
+    cpu = platform.processor() or None
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.is_file():
+        names = [line.split(":", 1)[1].strip() for line in cpuinfo.read_text().splitlines() if line.startswith("model name")]
+        cpu = names[0] if names else cpu
+    return {"cpu": cpu, "cores": os.cpu_count()}
+
+
 def start_run(cfg, run_dir: Path) -> Path:
     """What every entry point does first: check the composed config, set threads and seeds, record the run.
 
@@ -83,7 +93,7 @@ def start_run(cfg, run_dir: Path) -> Path:
 
 
 def record_run(run_dir: Path, config: dict[str, Any], seed: int, precision: dict[str, str] | None = None) -> dict[str, Any]:
-    """Write ``run_info.json`` (config, seed, versions, commit, command line, precision) into ``run_dir``.
+    """Write ``run_info.json`` (config, seed, versions, commit, command line, machine, precision) into ``run_dir``.
 
     A run directory used again (``resume=true``) keeps what produced its earlier parts: the info
     already there moves, newest first, into the ``"earlier"`` list of the new one.
@@ -99,6 +109,7 @@ def record_run(run_dir: Path, config: dict[str, Any], seed: int, precision: dict
         "command": sys.argv,
         "versions": package_versions(),
         "git": git_commit(),
+        "machine": machine(),
         "torch_threads": torch.get_num_threads(),
         "precision": precision,
         "config": config,
@@ -106,6 +117,15 @@ def record_run(run_dir: Path, config: dict[str, Any], seed: int, precision: dict
     }
     write_json_atomic(path, info)
     return info
+
+
+def record_stage_seconds(run_dir: Path, stage: str, seconds: float) -> None:
+    """Add one stage's wall time to ``run_info.json`` (``stage_seconds``), so what a recipe costs on
+    this machine is on record beside its config; a resumed run's earlier times stay in ``"earlier"``."""
+    path = Path(run_dir) / "run_info.json"
+    info = json.loads(path.read_text())
+    info.setdefault("stage_seconds", {})[stage] = round(seconds, 1)
+    write_json_atomic(path, info)
 
 
 def write_json_atomic(path: Path, data: Any) -> None:

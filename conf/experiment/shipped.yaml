@@ -8,8 +8,10 @@
 # calibrating the Q-head to the expert's returns, discounts by 0.99, rewards the similarity gain over the
 # whole episode and keeps its best validation checkpoint.
 # Table 2's episode length, epsilon, replay size, batch, target period and strokes stay.
-# checkpoints/pretrained_qnet.pt is this DAgger run with rollouts that ignored the mask, then six
-# mask-following iterations from it in two runs (pretrain.init; checkpoints/README.md has the commands).
+# Pre-training is two DAgger stages: 8 iterations mixed with the expert, then two refinement runs of 3
+# iterations of the learner alone at a tenth of the learning rate (pretrain.dagger.refine). That is how
+# checkpoints/pretrained_qnet.pt was made, in three commands and with a first run whose rollouts ignored
+# the mask (checkpoints/README.md); without the refinements the network ends about 4 points lower.
 threads: 2
 precision: auto
 stages:
@@ -38,6 +40,8 @@ pretrain:
     beta_start: 1.0
     beta_decay: 0.5
     dataset_cap: 1200000
+    refine:
+      runs: 2               # each from the network before; iterations, epochs, rates: conf/pretrain/paper.yaml
 dqn:
   pixel_strokes: 150        # the similarity gain rewards all 150 strokes: the classifier phase (Theta) pulled the
                             # validation similarity down as the margin annealed (docs/results.md, Ablations)

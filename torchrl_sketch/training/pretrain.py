@@ -34,6 +34,7 @@ default).
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from pathlib import Path
@@ -297,3 +298,29 @@ def run_pretraining(cfg: DictConfig, run_dir: Path) -> Path:
     metrics["epochs"] = epochs
     checkpoint(final_path, epochs)
     return final_path
+
+
+def refinement_config(cfg: DictConfig, run: int, init: Path) -> DictConfig:
+    """The config of DAgger refinement run ``run`` (1, 2, ...): ``pretrain.dagger.refine``'s iterations,
+    epochs and learning rates, from ``init``'s network, the learner alone (beta 0), seed + ``run - 1``."""
+    refine = cfg.pretrain.dagger.refine
+    sub = copy.deepcopy(cfg)
+    sub.seed = int(cfg.seed) + run - 1
+    sub.pretrain.init = str(init)
+    sub.pretrain.epochs, sub.pretrain.lr, sub.pretrain.lr_end = int(refine.epochs), float(refine.lr), float(refine.lr_end)
+    sub.pretrain.dagger.iterations, sub.pretrain.dagger.beta_start = int(refine.iterations), 0.0
+    sub.pretrain.dagger.refine.runs = 0
+    return sub
+
+
+def run_pretraining_and_refinements(cfg: DictConfig, run_dir: Path) -> Path:
+    """Pre-train, then run ``pretrain.dagger.refine.runs`` DAgger refinements in ``refine_<k>/``, each
+    from the network before; returns the last network's checkpoint.
+
+    A refinement samples only the states the finished network visits itself and fits them at a lower
+    learning rate: what the first run's mixed, high-rate iterations leave undone (docs/results.md).
+    """
+    path = run_pretraining(cfg, run_dir)
+    for run in range(1, int(cfg.pretrain.dagger.refine.runs) + 1):
+        path = run_pretraining(refinement_config(cfg, run, path), Path(run_dir) / f"refine_{run}")
+    return path
