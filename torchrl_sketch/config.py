@@ -515,11 +515,11 @@ POSITIVE = (
 )
 NON_NEGATIVE = (
     "data.margin", "dqn.warmup_frames", "dqn.td_weight", "dqn.state_value.fit_steps", "dqn.margin.weight", "dqn.margin.agent_weight",
-    "dqn.margin.agent_weight_end", "dqn.margin.margin", "pretrain.dagger.refine.runs", "dqn.calibration.ridge", "dqn.prioritized.alpha",
+    "dqn.margin.agent_weight_end", "dqn.margin.margin", "dqn.calibration.ridge", "dqn.prioritized.alpha",
     "env.step_penalty", "env.pixel_strokes", "dqn.pixel_strokes", "collector.init_random_frames",
     "collector.num_workers", "classifier.train.weight_decay", "classifier.augment.max_shift",
     "classifier.augment.stroke_jitter", "classifier.augment.max_scale", "classifier.augment.max_rotation_deg",
-    "pretrain.style.long_move_bias", "batching.redraw.quiet_ms", "batching.redraw.max_wait_ms",
+    "pretrain.style.long_move_bias", "pretrain.dagger.refine.runs", "batching.redraw.quiet_ms", "batching.redraw.max_wait_ms",
     "batching.classify.quiet_ms", "batching.classify.max_wait_ms",
 )
 PROBABILITIES = (

@@ -12,9 +12,10 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from functools import cache
-from pathlib import Path
 
 import torch
+
+from torchrl_sketch.runs import cpuinfo_field
 
 PRECISIONS = ("auto", "fp32", "bf16")
 NATIVE_CPU_BF16_FLAGS = ("avx512_bf16", "amx_bf16")
@@ -48,12 +49,7 @@ def cpu_flags() -> frozenset[str]:
               "amx_bf16": getattr(torch.cpu, "_is_amx_tile_supported", None)}
     if all(probe is not None for probe in probes.values()):
         return frozenset(flag for flag, probe in probes.items() if probe())
-    cpuinfo = Path("/proc/cpuinfo")
-    if cpuinfo.is_file():
-        for line in cpuinfo.read_text().splitlines():
-            if line.startswith("flags"):
-                return frozenset(line.split(":", 1)[1].split())
-    return frozenset()
+    return frozenset((cpuinfo_field("flags") or "").split())
 
 
 def resolve_precision(requested: str, device: str | torch.device) -> dict[str, str]:

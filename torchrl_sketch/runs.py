@@ -62,14 +62,20 @@ def package_versions() -> dict[str, str | None]:
     return versions
 
 
-def machine() -> dict[str, Any]:
-    """The CPU model and core count: speed figures from a run only compare on the same machine."""
-    cpu = platform.processor() or None
+def cpuinfo_field(name: str) -> str | None:
+    """The first ``name`` line's value in ``/proc/cpuinfo`` (``"model name"``, ``"flags"``), or ``None``
+    where there is no such file or line (not Linux)."""
     cpuinfo = Path("/proc/cpuinfo")
     if cpuinfo.is_file():
-        names = [line.split(":", 1)[1].strip() for line in cpuinfo.read_text().splitlines() if line.startswith("model name")]
-        cpu = names[0] if names else cpu
-    return {"cpu": cpu, "cores": os.cpu_count()}
+        for line in cpuinfo.read_text().splitlines():
+            if line.startswith(name):
+                return line.split(":", 1)[1].strip()
+    return None
+
+
+def machine() -> dict[str, Any]:
+    """The CPU model and core count: speed figures from a run only compare on the same machine."""
+    return {"cpu": cpuinfo_field("model name") or platform.processor() or None, "cores": os.cpu_count()}
 
 
 def start_run(cfg, run_dir: Path) -> Path:

@@ -62,10 +62,7 @@ def main(cfg: DictConfig) -> Path | None:
     pretrained = resolve_checkpoint(cfg.stages.pretrain) or timed(
         run_dir, "pretrain", lambda: run_pretraining_and_refinements(cfg, run_dir))
     print(f"pre-trained network: {pretrained}")
-    if cfg.stages.dqn:
-        agent = timed(run_dir, "dqn", lambda: run_dqn(cfg, run_dir, pretrained, classifier))
-    else:
-        agent = pretrained
+    agent = timed(run_dir, "dqn", lambda: run_dqn(cfg, run_dir, pretrained, classifier)) if cfg.stages.dqn else pretrained
     print(f"agent checkpoint: {agent}")
     # The last checkpoint holds every evaluation; the chosen agent may be an earlier, better one.
     last = run_dir / CHECKPOINT if cfg.stages.dqn else None
