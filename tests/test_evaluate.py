@@ -26,6 +26,8 @@ from torchrl_sketch import canvas
 from torchrl_sketch.data import build_references, drawing_to_canvas, load_category, split_drawings
 from torchrl_sketch.envs import SketchEnv
 from torchrl_sketch.evaluate import evaluate
+from torchrl_sketch.evaluation import write_learning_curve
+from torchrl_sketch.evaluation.report import pretraining_history
 from torchrl_sketch.envs import run_episodes
 from torchrl_sketch.models import load_agent
 from torchrl_sketch.evaluation.table3 import PAPER_TABLE3
@@ -212,3 +214,23 @@ def test_evaluate_refuses_a_test_fraction_the_agent_was_not_trained_with(tmp_pat
                                          rf"pass data.test_fraction={trained_with}"):
         evaluate(cfg, tmp_path)
     assert not (tmp_path / "table3.csv").exists()
+
+
+def test_pretraining_history_follows_the_init_chain(tmp_path):
+    """A refinement keeps its own evaluations only; the learning curve chains the runs it started from."""
+    def run(name: str, epochs: int, init: Path | None, similarities: list[float]) -> Path:
+        path = tmp_path / name / "pretrain.pt"
+        step = epochs // len(similarities)
+        save_checkpoint(path, {"epoch": epochs, "config": {"pretrain": {"init": None if init is None else str(init)}},
+                               "history": [{"epoch": step * (i + 1), "eval/similarity": s, "eval/mse_similarity": s}
+                                           for i, s in enumerate(similarities)]})
+        return path
+
+    first = run("first", 100, None, [0.5, 0.7])
+    refined = run("refine_2", 20, run("refine_1", 40, first, [0.8]), [0.85, 0.9])
+    history = pretraining_history(refined)
+    assert [(row["run"], row["epoch"], row["eval/similarity"]) for row in history] == [
+        (0, 50, 0.5), (0, 100, 0.7), (1, 140, 0.8), (2, 150, 0.85), (2, 160, 0.9)]
+    assert write_learning_curve(tmp_path / "curve.png", refined, None).stat().st_size > 10_000
+    in_place = run("in_place", 10, tmp_path / "in_place" / "pretrain.pt", [0.6])  # fine-tuned over itself
+    assert [row["epoch"] for row in pretraining_history(in_place)] == [10]

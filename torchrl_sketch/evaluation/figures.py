@@ -83,6 +83,8 @@ def learning_curve_figure(path: Path, pretraining: Sequence[dict], double_dqn: S
 
     Each history is a list of evaluation rows as the training stages keep them in their checkpoints
     (``{"epoch" | "strokes": ..., "eval/similarity": ...}``); an empty one leaves its panel empty.
+    Pre-training rows with a ``"run"`` (a chain of fine-tuning runs) get a dotted line where each
+    later run starts.
     """
     figure = Figure(figsize=(10, 3.6), layout="constrained")
     for axes, history, x_key, title in zip(
@@ -93,6 +95,11 @@ def learning_curve_figure(path: Path, pretraining: Sequence[dict], double_dqn: S
             x = [row[x_key] for row in history]
             axes.plot(x, [100 * row["eval/similarity"] for row in history], marker="o", label="similarity")
             axes.plot(x, [100 * row["eval/mse_similarity"] for row in history], marker=".", alpha=0.6, label="1 - MSE")
+            for before, row in zip(history, history[1:]):
+                if row.get("run", 0) != before.get("run", 0):
+                    axes.axvline(before[x_key], color="gray", linestyle=":", linewidth=1)
+                    axes.annotate(f"run {row['run'] + 1}", (before[x_key], 1), xycoords=("data", "axes fraction"),
+                                  xytext=(3, -10), textcoords="offset points", fontsize=8, color="gray")
             axes.legend(loc="lower right")
         axes.set_title(title)
         axes.set_xlabel("epochs (Adam steps)" if x_key == "epoch" else "strokes (environment steps)")

@@ -42,7 +42,7 @@ from torchrl_sketch.evaluation import figures, table3
 from torchrl_sketch.models import load_agent
 from torchrl_sketch.models.qnet import avoids_revisits
 from torchrl_sketch.models.classifier import ClassifierReward, load_classifier
-from torchrl_sketch.runs import load_checkpoint, write_json_atomic
+from torchrl_sketch.runs import load_checkpoint, repo_path, write_json_atomic
 from torchrl_sketch.training.common import make_expert
 from torchrl_sketch.training.expert import expert_policy
 
@@ -172,12 +172,33 @@ def check_test_split(cfg: DictConfig, trained_config: dict | None, checkpoint: P
         )
 
 
+def pretraining_history(checkpoint: Path) -> list[dict]:
+    """The evaluations of a pre-trained network and of every run it was fine-tuned from, in order.
+
+    A run started from ``pretrain.init`` (a DAgger refinement, say) keeps only its own evaluations;
+    this follows the ``init`` chain back while those checkpoints exist and counts epochs from the first
+    run's start. Each row gains ``"run"``: 0 for the first run, 1 for the next, ...
+    """
+    chain, seen, path = [], set(), Path(checkpoint)
+    while path.resolve() not in seen:  # a run fine-tuned in place names its own checkpoint as init
+        seen.add(path.resolve())
+        chain.append(load_checkpoint(path, "cpu"))
+        init = ((chain[-1].get("config") or {}).get("pretrain") or {}).get("init")
+        if init is None or not repo_path(init).is_file():
+            break
+        path = repo_path(init)
+    rows, offset = [], 0
+    for run, payload in enumerate(reversed(chain)):
+        rows += [{**row, "epoch": offset + row["epoch"], "run": run} for row in payload.get("history", [])]
+        offset += int(payload.get("epoch", 0))
+    return rows
+
+
 def write_learning_curve(path: Path, pretrained: Path | None, agent: Path | None) -> Path:
     """``learning_curve.png`` from the evaluation histories the training checkpoints keep."""
-    def history(checkpoint: Path | None) -> list[dict]:
-        return [] if checkpoint is None else list(load_checkpoint(checkpoint, "cpu").get("history", []))
-
-    return figures.learning_curve_figure(Path(path), history(pretrained), history(agent))
+    pretraining = [] if pretrained is None else pretraining_history(pretrained)
+    double_dqn = [] if agent is None else list(load_checkpoint(agent, "cpu").get("history", []))
+    return figures.learning_curve_figure(Path(path), pretraining, double_dqn)
 
 
 def _sketch_records(
