@@ -12,7 +12,7 @@
 # iterations of the learner alone at a tenth of the learning rate (pretrain.dagger.refine). That is how
 # checkpoints/pretrained_qnet.pt was made, in three commands and with a first run whose rollouts ignored
 # the mask (checkpoints/README.md). From scratch on a 2-core CPU the refinements lifted Table 3 from
-# 92.8 / 93.4 to 94.1 / 94.6 (shipped: 95.6 / 95.4) and took 29 of the recipe's 109 min (docs/results.md).
+# 92.8 / 93.4 to 94.1 / 94.6 (shipped: 95.6 / 95.4); the whole command took 1 h 31 min (docs/results.md).
 threads: 2
 precision: auto
 stages:
