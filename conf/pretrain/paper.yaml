@@ -31,7 +31,7 @@ dagger:                     # source=dagger (training/dagger.py); epochs are spr
   beta_decay: 0.5
   dataset_cap: 1200000      # aggregated samples kept (the oldest dropped); ~0.9 kB each
   refine:                   # further DAgger runs after the first, run k from run k-1's network (pretrain.init):
-    runs: 0                 # the learner alone (beta 0), a fresh dataset, seed + k, its own cosine schedule
+    runs: 0                 # the learner alone (beta 0), a fresh dataset, seed + k - 1, its own cosine schedule
     iterations: 3
     epochs: 12000
     lr: 5.0e-5
