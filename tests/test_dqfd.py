@@ -18,12 +18,19 @@ from torchrl_sketch.training.dqfd import (
     DQfDLoss,
     StateValue,
     calibrate_value_offset,
+    episode_returns,
     fit_state_value,
     large_margin_loss,
     large_margin_terms,
     monte_carlo_returns,
 )
-from torchrl_sketch.training.dqn import load_replay_state, make_replay_buffer, replay_state, run_dqn
+from torchrl_sketch.training.dqn import (
+    FinishedEpisodes,
+    load_replay_state,
+    make_replay_buffer,
+    replay_state,
+    run_dqn,
+)
 from torchrl_sketch.training.expert import EXPERT_IN_KEYS, build_expert, expert_policy
 
 torch.set_num_threads(1)
@@ -174,6 +181,79 @@ def test_margin_loss_and_n_step_target_match_a_hand_computation(sketches):
     leading = torch.zeros(1, 5)
     leading[0, 2] = margin
     assert large_margin_loss(leading, torch.tensor([2]), margin).item() == 0.0, "a lead of the margin costs nothing"
+
+
+def test_self_imitation_lifts_q_to_the_return_and_never_lowers_it(sketches):
+    """``"return_bound"``: rows whose return lies above Q(s, a) pay ``weight * (G - Q)^2`` (l2) and get a
+    gradient that raises Q; rows below it, or with weight 0, pay nothing and get no gradient from it."""
+    references, _ = sketches
+    torch.manual_seed(0)
+    env = SketchEnv(references, 4, pixel_strokes=30, total_strokes=30, seed=0)
+    actor = make_qvalue_actor()
+    loss_module = DQfDLoss(actor, gamma=0.9, n_steps=1, margin=0.8, loss_function="l2", action_space=env.action_spec,
+                           td_weight=1.0)
+    td = env.reset()
+    td["action"] = torch.tensor([3, 130, 200, 60])
+    td = env.step(td)
+    with torch.no_grad():
+        chosen = actor(td.clone())["action_value"].gather(-1, td["action"][:, None]).squeeze(-1)
+    td["return_bound"] = chosen + torch.tensor([0.5, -0.5, 0.25, 1.0])  # above, below, above, above (weight 0)
+    weights = torch.tensor([2.0, 2.0, 2.0, 0.0])
+    td["return_bound_weight"] = weights
+    expected = (weights * torch.tensor([0.5, 0.0, 0.25, 1.0]).square()).mean()
+    out = loss_module(td)
+    assert out["loss_self_imitation"].item() == pytest.approx(expected.item(), rel=1e-3)
+    assert out["self_imitation_active"].item() == pytest.approx(2 / 3)
+    assert out["loss"].item() == pytest.approx(out["loss_td"].item() + expected.item(), rel=1e-3)
+    plain = loss_module(td.exclude("return_bound", "return_bound_weight"))
+    assert "loss_self_imitation" not in plain.keys() and plain["loss"].item() == pytest.approx(out["loss_td"].item(), rel=1e-4)
+
+    # The term's gradient raises Q(s, a) of the two rows below their return: one SGD step on it alone.
+    loss_module.td_weight = 0.0
+    parameters = [p for p in loss_module.parameters() if p.requires_grad]
+    loss_module(td)["loss"].backward()
+    with torch.no_grad():
+        for p in parameters:
+            p.sub_(1e-3 * p.grad)
+        after = actor(td.clone())["action_value"].gather(-1, td["action"][:, None]).squeeze(-1)
+    assert (after[[0, 2]] > chosen[[0, 2]]).all()
+
+
+def test_finished_episodes_carry_their_discounted_return(sketches):
+    """Collector batches cut where the episodes end: those steps come out with ``G_t = r_t + gamma G_{t+1}``
+    within their episode, the steps after wait for theirs, and episodes that do not end together are refused."""
+    references, _ = sketches
+    env = SketchEnv(references, 2, pixel_strokes=4, total_strokes=4, seed=0)
+    torch.manual_seed(0)
+    with torch.no_grad():
+        steps = env.rollout(6, break_when_any_done=False)  # [2, 6]: one episode of 4 steps, then 2 of the next
+    assert steps["next", "done"].squeeze(-1)[:, 3].all()
+    held = FinishedEpisodes(gamma=0.5)
+    assert held.add(steps[:, :3]) is None, "no episode has ended yet"
+    finished = held.add(steps[:, 3:])
+    rewards = steps["next", "reward"].squeeze(-1)[:, :4]
+    by_hand = torch.stack([rewards[:, t:].mul(0.5 ** torch.arange(4 - t)).sum(-1) for t in range(4)], dim=1)
+    assert finished.shape == (8,) and torch.allclose(finished["return_bound"], by_hand.reshape(-1))
+    assert torch.equal(finished["action"], steps["action"][:, :4].reshape(-1))
+    assert held.pending.shape == (2, 2), "the next episode's first steps wait for its end"
+    assert torch.allclose(episode_returns(torch.ones(1, 4), torch.tensor([[False, True, False, True]]), 0.5),
+                          torch.tensor([[1.5, 1.0, 1.5, 1.0]]))
+
+    uneven = steps[:, :4].clone()
+    uneven["next", "done"][1, 3] = False
+    with pytest.raises(RuntimeError, match="end together"):
+        FinishedEpisodes(gamma=0.5).add(uneven)
+
+
+@pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
+def test_self_imitation_run_keeps_the_agents_finished_episodes(tmp_path):
+    """``dqn.self_imitation.share``: the smoke run's four rounds of finished episodes (4 envs x 16 strokes)
+    are in the checkpoint with their returns, and the loss logged its self-imitation term."""
+    cfg = compose_config("train", ["+experiment=smoke", "dqn.self_imitation.share=0.25"])
+    state = load_checkpoint(run_dqn(cfg, tmp_path, None, compose_path(cfg.stages.classifier)))
+    stored = state["self_imitation_buffer"]["_storage"]
+    assert stored["_len"] == 256 and stored["_storage"]["return_bound"].shape == (256,)
+    assert (tmp_path / "logs/dqn/scalars/train/loss_self_imitation.csv").is_file()
 
 
 def _env_and_actor(references, num_envs: int, strokes: int):

@@ -254,6 +254,12 @@ class PrioritizedReplayConfig:
 
 
 @dataclass
+class SelfImitationConfig:
+    share: float = MISSING
+    weight: float = MISSING
+
+
+@dataclass
 class DQNEvalConfig:
     interval: int = MISSING
     sketches_per_category: int = MISSING
@@ -280,6 +286,7 @@ class DQNConfig:
     calibration: CalibrationConfig = MISSING
     state_value: StateValueConfig = MISSING
     prioritized: PrioritizedReplayConfig = MISSING
+    self_imitation: SelfImitationConfig = MISSING
     checkpoint_interval: int = MISSING
     eval: DQNEvalConfig = MISSING
 
@@ -516,7 +523,7 @@ POSITIVE = (
 NON_NEGATIVE = (
     "data.margin", "dqn.warmup_frames", "dqn.td_weight", "dqn.state_value.fit_steps", "dqn.margin.weight", "dqn.margin.agent_weight",
     "dqn.margin.agent_weight_end", "dqn.margin.margin", "dqn.calibration.ridge", "dqn.prioritized.alpha",
-    "env.step_penalty", "env.pixel_strokes", "dqn.pixel_strokes", "collector.init_random_frames",
+    "dqn.self_imitation.weight", "env.step_penalty", "env.pixel_strokes", "dqn.pixel_strokes", "collector.init_random_frames",
     "collector.num_workers", "classifier.train.weight_decay", "classifier.augment.max_shift",
     "classifier.augment.stroke_jitter", "classifier.augment.max_scale", "classifier.augment.max_rotation_deg",
     "pretrain.style.long_move_bias", "pretrain.dagger.refine.runs", "batching.redraw.quiet_ms", "batching.redraw.max_wait_ms",
@@ -524,7 +531,7 @@ NON_NEGATIVE = (
 )
 PROBABILITIES = (
     "data.test_fraction", "data.val_fraction", "dqn.gamma", "dqn.epsilon", "dqn.demonstrations.share", "dqn.prioritized.beta",
-    "dqn.prioritized.beta_end", "classifier.test_fraction", "classifier.model.dropout",
+    "dqn.prioritized.beta_end", "dqn.self_imitation.share", "classifier.test_fraction", "classifier.model.dropout",
     "classifier.augment.truncate_prob", "classifier.augment.stroke_prefix_prob", "classifier.augment.empty_prob",
     "classifier.augment.stroke_dropout",
     "classifier.eval.prefix_fraction", "pretrain.style.lift_probability", "pretrain.style.turn_probability",
@@ -554,6 +561,10 @@ def validate(cfg: DictConfig) -> DictConfig:
     if refine_runs and source is not None and source != PretrainSource.dagger.value:
         errors.append(f"pretrain.dagger.refine.runs={refine_runs} refines a DAgger network, but pretrain.source={source}: "
                       "expected pretrain.source=dagger or pretrain.dagger.refine.runs=0")
+    shares = [OmegaConf.select(cfg, f"dqn.{group}.share") for group in ("demonstrations", "self_imitation")]
+    if None not in shares and sum(shares) >= 1:
+        errors.append(f"dqn.demonstrations.share={shares[0]} + dqn.self_imitation.share={shares[1]} >= 1: the rest of "
+                      "every batch is the agent's fresh transitions, so expected the two shares to sum below 1")
     canvas_size = OmegaConf.select(cfg, "data.canvas_size")
     if canvas_size is not None and canvas_size < 36:
         errors.append(f"data.canvas_size={canvas_size}: the global network of Table 1 needs at least 36 pixels")

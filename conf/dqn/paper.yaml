@@ -46,3 +46,7 @@ prioritized:                # prioritized replay of the agent's transitions (Sch
   alpha: 0.6                # the demonstrations stay uniform
   beta: 0.4                 # importance-weight exponent at the start, annealed linearly to beta_end by
   beta_end: 1.0             # max_total_strokes
+self_imitation:             # self-imitation on the agent's own finished episodes (Oh et al. 2018, as lower-bound
+  share: 0.0                # Q-learning, Tang 2020), beyond the paper: this share of every batch is drawn from them,
+  weight: 1.0               # each transition with its discounted return G, and weight * loss(Q(s, a), max(G, Q)) lifts
+                            # Q(s, a) to what the agent once achieved from there (never lowers it)

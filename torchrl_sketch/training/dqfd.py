@@ -19,6 +19,13 @@ supervised signal during TD learning:
   so that TD's first targets are not systematically below the values they correct. Adding ``u``
   to every row of the last layer's weights and ``c`` to its biases is that offset, so the greedy
   policy the pre-training learnt is exactly the one Double-DQN starts from;
+* self-imitation (Oh et al., 2018), in its lower-bound Q-learning form (Tang, 2020): a transition
+  of the agent's own finished episode carries ``"return_bound"``, the discounted return ``G`` that
+  followed it. Any policy's return bounds the optimal value from below, so
+  ``loss(Q(s, a), max(G, Q(s, a)))`` (weighted by ``"return_bound_weight"``) lifts ``Q(s, a)`` up to
+  what the agent once achieved from there and never pulls it down: an exploratory action that drew
+  more than the greedy one's value can overtake it, which the margin term on the expert's action
+  alone never allows;
 * :class:`StateValue`: a separate state-value network ``V(s)`` added to every Q-value inside the TD
   error only (``dqn.state_value``). TD's targets differ from the pre-trained values mostly by a
   per-state amount (how much ink is left, how the episode will go); through one network that error
@@ -50,9 +57,10 @@ class DQfDLoss(DQNLoss):
     ``n_steps`` later, so the target is ``r + gamma**n_steps * (1 - terminated) * Q_target(s', argmax_a Q(s', a))``.
     The margin term is ``mean_i w_i J_E(s_i)`` with ``w_i`` the sample's ``"margin_weight"`` (no
     key: no margin term); the TD term is weighted by ``td_weight``. With ``n_steps=1``, ``td_weight=1``
-    and no margin this is exactly ``DQNLoss(double_dqn=True)``. A sample's ``"priority_weight"`` (prioritized
+    and no margin this is exactly ``DQNLoss(double_dqn=True)``. A sample's ``"return_bound"`` and
+    ``"return_bound_weight"`` add the self-imitation term of the module docstring. A sample's ``"priority_weight"`` (prioritized
     replay's importance weight) scales its TD term. Returns ``"loss"`` (what to minimise), ``"loss_td"``
-    (before ``td_weight``) and ``"loss_margin"``, and writes each sample's ``|TD error|`` into the input
+    (before ``td_weight``), ``"loss_margin"`` and ``"loss_self_imitation"``, and writes each sample's ``|TD error|`` into the input
     as ``"td_error"``, the priority it goes back to the buffer with.
     """
 
@@ -108,6 +116,15 @@ class DQfDLoss(DQNLoss):
             margin = (weights * large_margin_terms(q_values, tensordict.get("expert_action"), self.margin)).mean()
             out["loss_margin"] = margin.detach()
             loss = loss + margin
+        bound_weight = tensordict.get("return_bound_weight", None)
+        if bound_weight is not None:
+            lift = distance_loss(chosen, torch.maximum(tensordict.get("return_bound"), chosen.detach()),
+                                 self.loss_function)
+            self_imitation = (bound_weight * lift).mean()
+            out["loss_self_imitation"] = self_imitation.detach()
+            bounded = bound_weight > 0  # share of those rows whose return lies above their Q-value
+            out["self_imitation_active"] = ((tensordict.get("return_bound") > chosen) & bounded).sum().detach() / bounded.sum().clamp_min(1)
+            loss = loss + self_imitation
         out["loss"] = loss
         return TensorDict(out)
 
@@ -219,11 +236,17 @@ def calibrate_value_offset(network, samples: TensorDictBase, returns: torch.Tens
             "calibration/rms_after": float((residual - design @ offset).square().mean().sqrt())}
 
 
-def monte_carlo_returns(rewards: torch.Tensor, gamma: float) -> torch.Tensor:
-    """Discounted returns ``G_t = r_t + gamma G_{t+1}`` of whole episodes ``[E, T]`` (``G_T = 0``)."""
+def episode_returns(rewards: torch.Tensor, done: torch.Tensor, gamma: float) -> torch.Tensor:
+    """Discounted returns ``[B, T]`` of steps ``[B, T]`` that hold whole episodes back to back: ``G_t =
+    r_t + gamma (1 - done_t) G_{t+1}``, the last step ``done``."""
     returns = torch.zeros_like(rewards)
     running = torch.zeros_like(rewards[:, 0])
     for t in range(rewards.shape[1] - 1, -1, -1):
-        running = rewards[:, t] + gamma * running
+        running = rewards[:, t] + gamma * (~done[:, t]).to(rewards) * running
         returns[:, t] = running
     return returns
+
+
+def monte_carlo_returns(rewards: torch.Tensor, gamma: float) -> torch.Tensor:
+    """Discounted returns ``G_t = r_t + gamma G_{t+1}`` of whole episodes ``[E, T]`` (``G_T = 0``)."""
+    return episode_returns(rewards, torch.zeros_like(rewards, dtype=torch.bool), gamma)

@@ -21,7 +21,9 @@ the margin's (``td_weight``), and a separate state-value network inside the TD e
 the per-state part of it (``state_value``), and prioritized replay of the agent's transitions
 (Schaul et al., 2016; TorchRL's ``TensorDictPrioritizedReplayBuffer``): sampled in proportion to
 ``|TD error| ** alpha``, each weighted by its importance weight, ``beta`` annealed to ``beta_end``
-(``prioritized``).
+(``prioritized``), and self-imitation on the agent's own finished episodes, a share of every batch
+drawn from them with the return that followed each transition as a lower bound on its Q-value
+(Oh et al., 2018; Tang, 2020; ``self_imitation``).
 
 Checkpoints are atomic and carry everything needed to resume with the same step count; every
 ``eval.interval`` strokes the greedy agent redraws the validation sketches (``eval/similarity``),
@@ -63,6 +65,7 @@ from torchrl_sketch.training.dqfd import (
     DQfDLoss,
     StateValue,
     calibrate_value_offset,
+    episode_returns,
     fit_state_value,
     monte_carlo_returns,
 )
@@ -171,7 +174,7 @@ def make_loss(cfg: DictConfig, actor, action_spec) -> DQNLoss:
     """
     dqn = cfg.dqn
     plain = (dqn.n_steps == 1 and not uses_margin(cfg) and dqn.td_weight == 1 and not dqn.state_value.enabled
-             and not cfg.model.avoid_revisits and not dqn.prioritized.enabled)
+             and not cfg.model.avoid_revisits and not dqn.prioritized.enabled and dqn.self_imitation.share == 0)
     if plain:
         loss = DQNLoss(actor, loss_function=dqn.loss_function.value, delay_value=True, double_dqn=True,
                        action_space=action_spec)
@@ -194,6 +197,35 @@ def make_optimizer(cfg: DictConfig, loss_module: DQNLoss) -> torch.optim.Adam:
         groups.append({"params": list(state_value.parameters()), "lr": float(cfg.dqn.state_value.lr)})
     # The fused kernel updates every parameter tensor in one pass (several times faster on CPU).
     return torch.optim.Adam(groups, lr=cfg.optim.lr, fused=True)
+
+
+class FinishedEpisodes:
+    """The agent's collected transitions, held until their episode ends, then given the discounted return
+    that followed each one (``"return_bound"``, self-imitation's lower bound on its Q-value).
+
+    Every episode of the batched env lasts ``total_strokes`` steps and they start together, so one step
+    ends them all and the collector's ``[B, T]`` batches are cut there.
+    """
+
+    def __init__(self, gamma: float) -> None:
+        self.gamma, self.pending = float(gamma), None
+
+    def add(self, data: TensorDict) -> TensorDict | None:
+        """Append a collector batch; return the transitions ``[N]`` of the episodes it ended, or None."""
+        data = data.select(*LOSS_KEYS, ("next", "done")).clone()  # the collector may reuse its batch
+        pending = data if self.pending is None else torch.cat([self.pending, data], dim=1)
+        done = pending["next", "done"].squeeze(-1)
+        ends = done.all(0)
+        if not torch.equal(done.any(0), ends):
+            raise RuntimeError("dqn.self_imitation needs the batched env's episodes to end together, but at steps "
+                               f"{done.any(0).logical_and(~ends).nonzero().flatten().tolist()} only some did")
+        if not ends.any():
+            self.pending = pending
+            return None
+        cut = int(ends.nonzero().max()) + 1
+        finished, self.pending = pending[:, :cut], pending[:, cut:] if cut < pending.shape[1] else None
+        finished["return_bound"] = episode_returns(finished["next", "reward"].squeeze(-1), done[:, :cut], self.gamma)
+        return finished.exclude(("next", "done")).reshape(-1)
 
 
 def uses_expert(cfg: DictConfig) -> bool:
@@ -278,6 +310,10 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
     prioritized = bool(dqn.prioritized.enabled)
     buffer = make_replay_buffer(cfg, int(dqn.buffer_size), device, prioritized)
     demo_share = round(float(dqn.demonstrations.share) * int(dqn.batch_size))
+    # ---- self-imitation: the agent's finished episodes with their returns, a share of every batch
+    own_share = round(float(dqn.self_imitation.share) * int(dqn.batch_size))
+    finished_episodes = FinishedEpisodes(float(dqn.gamma)) if own_share else None
+    own_buffer = ReplayBuffer(storage=LazyTensorStorage(int(dqn.buffer_size), device=device)) if own_share else None
     generator = torch.Generator().manual_seed(int(cfg.seed))
     logger = make_logger(cfg, run_dir, "dqn")
     resuming = bool(cfg.resume) and checkpoint_path.is_file()
@@ -297,6 +333,8 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
         loss_module.load_state_dict(state["loss"])
         optimizer.load_state_dict(state["optimizer"])
         load_replay_state(buffer, state["buffer"])
+        if own_buffer is not None:
+            own_buffer.load_state_dict(state["self_imitation_buffer"])
         frames, updates, syncs, history = state["frames"], state["updates"], state["syncs"], state["history"]
         best = state["best_similarity"]
         torch.set_rng_state(state["rng"])
@@ -336,7 +374,8 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
     def checkpoint() -> None:
         save_checkpoint(checkpoint_path, {
             **agent_state(actor), "loss": loss_module.state_dict(), "optimizer": optimizer.state_dict(),
-            "buffer": replay_state(buffer), "frames": frames, "updates": updates, "syncs": syncs, "history": history,
+            "buffer": replay_state(buffer),
+            **({"self_imitation_buffer": own_buffer.state_dict()} if own_buffer is not None else {}), "frames": frames, "updates": updates, "syncs": syncs, "history": history,
             "best_similarity": best, "rng": torch.get_rng_state(), "generator": generator.get_state(),
             "categories": categories, "config": to_container(cfg),
         })
@@ -361,12 +400,14 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
 
     progress = tqdm.tqdm(total=dqn.max_total_strokes, initial=frames, desc="double-dqn", unit="stroke")
     last_checkpoint, last_eval, start, start_frames = updates, frames, time.perf_counter(), frames
-    agent_share = int(dqn.batch_size) - demo_share
-    margin_on, labelled = uses_margin(cfg), labels_agent_transitions(cfg)
+    labelled = labels_agent_transitions(cfg)
+    row_keys = LossRows(uses_margin(cfg), own_share > 0, prioritized)
     for batch_index, data in enumerate(collector):
         if labelled:
             data["expert_action"] = expert(*(data[key] for key in EXPERT_IN_KEYS)).reshape(data.shape)
         buffer.extend(data)
+        if finished_episodes is not None and (finished := finished_episodes.add(data)) is not None:
+            own_buffer.extend(finished)
         frames += data.numel()
         progress.update(data.numel())
 
@@ -375,24 +416,21 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
             agent_weight = agent_margin_weight(cfg, frames)
             if prioritized:
                 buffer.sampler.beta = importance_beta(cfg, frames)
+            own = own_share if own_buffer is not None and len(own_buffer) else 0
             for _ in range(dqn.updates_per_batch):
-                drawn = buffer.sample(agent_share)
-                sample = margin_sample(drawn, agent_weight, labelled) if margin_on else drawn.select(*LOSS_KEYS)
-                if prioritized:
-                    sample["priority_weight"] = drawn["priority_weight"]
+                drawn = buffer.sample(int(dqn.batch_size) - demo_share - own)
+                parts = [row_keys(drawn, agent_weight, labelled, 0.0)]  # the agent's fresh rows lead the batch
+                if own:
+                    parts.append(row_keys(own_buffer.sample(own), 0.0, False, float(dqn.self_imitation.weight)))
                 if demo_buffer is not None:
-                    demo = demo_buffer.sample(demo_share)
-                    demo = margin_sample(demo, float(dqn.margin.weight), True) if margin_on else demo.select(*LOSS_KEYS)
-                    if prioritized:  # the demonstrations are drawn uniformly: importance weight 1
-                        demo["priority_weight"] = torch.ones(demo.shape, device=demo.device)
-                    sample = torch.cat([sample, demo])
-                sample = sample.to(device)
+                    parts.append(row_keys(demo_buffer.sample(demo_share), float(dqn.margin.weight), True, 0.0))
+                sample = torch.cat(parts).to(device)
                 loss = loss_module(sample)
                 optimizer.zero_grad(set_to_none=True)
                 loss["loss"].backward()
                 optimizer.step()
                 if prioritized:  # the agent's rows lead the batch
-                    drawn["td_error"] = sample["td_error"][:agent_share].to(drawn.device)
+                    drawn["td_error"] = sample["td_error"][: drawn.numel()].to(drawn.device)
                     buffer.update_tensordict_priority(drawn)
                 losses.append(loss.detach())
                 updates += 1
@@ -435,9 +473,26 @@ def chosen_agent(cfg: DictConfig, run_dir: Path) -> Path:
     return run_dir / (BEST_CHECKPOINT if cfg.dqn.eval.keep_best else CHECKPOINT)
 
 
-def margin_sample(sample: TensorDict, weight: float, labelled: bool) -> TensorDict:
-    """The loss's keys of ``sample`` with its ``"margin_weight"``; ``"expert_action"`` -1 where it has no label."""
-    out = sample.select(*LOSS_KEYS)
-    out["expert_action"] = sample["expert_action"] if labelled else torch.full_like(sample["action"], -1)
-    out["margin_weight"] = torch.full(sample.shape, weight, device=sample.device)
-    return out
+class LossRows:
+    """What the loss reads of replayed transitions, the same keys for every part of a batch.
+
+    ``rows(sample, margin_weight, labelled, bound_weight)``: the loss's keys of ``sample``; with the
+    margin term on, its ``"margin_weight"`` and ``"expert_action"`` (-1 where it has no label); with
+    self-imitation on, its ``"return_bound"`` (0 without) and ``"return_bound_weight"``; with
+    prioritized replay, its ``"priority_weight"`` (1 for a part drawn uniformly).
+    """
+
+    def __init__(self, margin: bool, self_imitation: bool, prioritized: bool) -> None:
+        self.margin, self.self_imitation, self.prioritized = margin, self_imitation, prioritized
+
+    def __call__(self, sample: TensorDict, margin_weight: float, labelled: bool, bound_weight: float) -> TensorDict:
+        out, shape, device = sample.select(*LOSS_KEYS), sample.shape, sample.device
+        if self.margin:
+            out["expert_action"] = sample["expert_action"] if labelled else torch.full_like(sample["action"], -1)
+            out["margin_weight"] = torch.full(shape, margin_weight, device=device)
+        if self.self_imitation:
+            out["return_bound"] = sample["return_bound"] if bound_weight > 0 else torch.zeros(shape, device=device)
+            out["return_bound_weight"] = torch.full(shape, bound_weight, device=device)
+        if self.prioritized:
+            out["priority_weight"] = sample.get("priority_weight", torch.ones(shape, device=device))
+        return out
