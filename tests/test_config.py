@@ -53,6 +53,12 @@ def test_dagger_refinements_need_a_dagger_network():
     compose_config("train", ["pretrain.dagger.refine.runs=2", "pretrain.source=dagger"])
 
 
+def test_demonstrations_and_self_imitation_leave_room_for_fresh_transitions():
+    with pytest.raises(ConfigError, match=r"dqn.demonstrations.share=0.5 \+ dqn.self_imitation.share=0.5 >= 1"):
+        compose_config("train", ["dqn.demonstrations.share=0.5", "dqn.self_imitation.share=0.5"])
+    compose_config("train", ["dqn.demonstrations.share=0.5", "dqn.self_imitation.share=0.25"])
+
+
 def test_the_command_line_fails_before_loading_any_data(tmp_path):
     """A bad override stops the real entry point at once, even with no data root at all."""
     result = subprocess.run(

@@ -248,12 +248,17 @@ def test_finished_episodes_carry_their_discounted_return(sketches):
 @pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
 def test_self_imitation_run_keeps_the_agents_finished_episodes(tmp_path):
     """``dqn.self_imitation.share``: the smoke run's four rounds of finished episodes (4 envs x 16 strokes)
-    are in the checkpoint with their returns, and the loss logged its self-imitation term."""
-    cfg = compose_config("train", ["+experiment=smoke", "dqn.self_imitation.share=0.25"])
+    are in the checkpoint with their returns, the loss logged its self-imitation term, and a resumed run
+    goes on from those episodes (two more rounds in 128 more strokes)."""
+    overrides = ["+experiment=smoke", "dqn.self_imitation.share=0.25", "dqn.buffer_size=512"]
+    cfg = compose_config("train", overrides)
     state = load_checkpoint(run_dqn(cfg, tmp_path, None, compose_path(cfg.stages.classifier)))
     stored = state["self_imitation_buffer"]["_storage"]
-    assert stored["_len"] == 256 and stored["_storage"]["return_bound"].shape == (256,)
+    assert stored["_len"] == 256 and stored["_storage"]["return_bound"].shape == (512,)
     assert (tmp_path / "logs/dqn/scalars/train/loss_self_imitation.csv").is_file()
+    cfg = compose_config("train", [*overrides, "resume=true", "dqn.max_total_strokes=384"])
+    state = load_checkpoint(run_dqn(cfg, tmp_path, None, compose_path(cfg.stages.classifier)))
+    assert state["frames"] == 384 and state["self_imitation_buffer"]["_storage"]["_len"] == 384
 
 
 def _env_and_actor(references, num_envs: int, strokes: int):

@@ -156,6 +156,8 @@ def test_killed_run_resumes_from_its_last_checkpoint_with_the_same_step_count(tm
     final = load_checkpoint(checkpoint)
     assert final["frames"] == 2048
     assert final["updates"] == 2048 // 32 * 4
+    evaluated = sorted({row["strokes"] for row in final["history"]})
+    assert evaluated == list(range(0, 2049, 128)), "evaluations every dqn.eval.interval strokes, as without the kill"
     info = json.loads((tmp_path / "run_info.json").read_text())
     assert "resume=true" in info["command"] and len(info["earlier"]) == 1
     assert "resume=true" not in info["earlier"][0]["command"], "the interrupted run's provenance is kept"

@@ -333,7 +333,7 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
         loss_module.load_state_dict(state["loss"])
         optimizer.load_state_dict(state["optimizer"])
         load_replay_state(buffer, state["buffer"])
-        if own_buffer is not None:
+        if own_buffer is not None and "self_imitation_buffer" in state:  # absent: switched on at this resume
             own_buffer.load_state_dict(state["self_imitation_buffer"])
         frames, updates, syncs, history = state["frames"], state["updates"], state["syncs"], state["history"]
         best = state["best_similarity"]
@@ -374,8 +374,8 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
     def checkpoint() -> None:
         save_checkpoint(checkpoint_path, {
             **agent_state(actor), "loss": loss_module.state_dict(), "optimizer": optimizer.state_dict(),
-            "buffer": replay_state(buffer),
-            **({"self_imitation_buffer": own_buffer.state_dict()} if own_buffer is not None else {}), "frames": frames, "updates": updates, "syncs": syncs, "history": history,
+            "buffer": replay_state(buffer), "frames": frames, "updates": updates, "syncs": syncs, "history": history,
+            **({"self_imitation_buffer": own_buffer.state_dict()} if own_buffer is not None else {}),
             "best_similarity": best, "rng": torch.get_rng_state(), "generator": generator.get_state(),
             "categories": categories, "config": to_container(cfg),
         })
@@ -399,9 +399,10 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
     collector.set_seed(cfg.seed + frames)
 
     progress = tqdm.tqdm(total=dqn.max_total_strokes, initial=frames, desc="double-dqn", unit="stroke")
-    last_checkpoint, last_eval, start, start_frames = updates, frames, time.perf_counter(), frames
+    # a resumed run evaluates where the uninterrupted one would: eval.interval after the last evaluation
+    last_checkpoint, last_eval, start, start_frames = updates, history[-1]["strokes"], time.perf_counter(), frames
     labelled = labels_agent_transitions(cfg)
-    row_keys = LossRows(uses_margin(cfg), own_share > 0, prioritized)
+    loss_rows = LossRows(uses_margin(cfg), own_share > 0, prioritized)
     for batch_index, data in enumerate(collector):
         if labelled:
             data["expert_action"] = expert(*(data[key] for key in EXPERT_IN_KEYS)).reshape(data.shape)
@@ -419,11 +420,11 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
             own = own_share if own_buffer is not None and len(own_buffer) else 0
             for _ in range(dqn.updates_per_batch):
                 drawn = buffer.sample(int(dqn.batch_size) - demo_share - own)
-                parts = [row_keys(drawn, agent_weight, labelled, 0.0)]  # the agent's fresh rows lead the batch
+                parts = [loss_rows(drawn, agent_weight, labelled, 0.0)]  # the agent's fresh rows lead the batch
                 if own:
-                    parts.append(row_keys(own_buffer.sample(own), 0.0, False, float(dqn.self_imitation.weight)))
+                    parts.append(loss_rows(own_buffer.sample(own), 0.0, False, float(dqn.self_imitation.weight)))
                 if demo_buffer is not None:
-                    parts.append(row_keys(demo_buffer.sample(demo_share), float(dqn.margin.weight), True, 0.0))
+                    parts.append(loss_rows(demo_buffer.sample(demo_share), float(dqn.margin.weight), True, 0.0))
                 sample = torch.cat(parts).to(device)
                 loss = loss_module(sample)
                 optimizer.zero_grad(set_to_none=True)
