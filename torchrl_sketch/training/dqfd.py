@@ -58,10 +58,12 @@ class DQfDLoss(DQNLoss):
     The margin term is ``mean_i w_i J_E(s_i)`` with ``w_i`` the sample's ``"margin_weight"`` (no
     key: no margin term); the TD term is weighted by ``td_weight``. With ``n_steps=1``, ``td_weight=1``
     and no margin this is exactly ``DQNLoss(double_dqn=True)``. A sample's ``"return_bound"`` and
-    ``"return_bound_weight"`` add the self-imitation term of the module docstring. A sample's ``"priority_weight"`` (prioritized
-    replay's importance weight) scales its TD term. Returns ``"loss"`` (what to minimise), ``"loss_td"``
-    (before ``td_weight``), ``"loss_margin"`` and ``"loss_self_imitation"``, and writes each sample's ``|TD error|`` into the input
-    as ``"td_error"``, the priority it goes back to the buffer with.
+    ``"return_bound_weight"`` add the self-imitation term of the module docstring. A sample's
+    ``"priority_weight"`` (prioritized replay's importance weight) scales its TD term. Returns
+    ``"loss"`` (what to minimise), ``"loss_td"`` (before ``td_weight``), ``"loss_margin"``,
+    ``"loss_self_imitation"`` and ``"self_imitation_active"`` (the share of self-imitation rows whose
+    return lies above their Q-value), and writes each sample's ``|TD error|`` into the input as
+    ``"td_error"``, the priority it goes back to the buffer with.
     """
 
     def __init__(self, value_network, *, gamma: float, n_steps: int, margin: float, loss_function: str,
@@ -122,8 +124,8 @@ class DQfDLoss(DQNLoss):
                                  self.loss_function)
             self_imitation = (bound_weight * lift).mean()
             out["loss_self_imitation"] = self_imitation.detach()
-            bounded = bound_weight > 0  # share of those rows whose return lies above their Q-value
-            out["self_imitation_active"] = ((tensordict.get("return_bound") > chosen) & bounded).sum().detach() / bounded.sum().clamp_min(1)
+            bounded, above = bound_weight > 0, tensordict.get("return_bound") > chosen.detach()
+            out["self_imitation_active"] = (above & bounded).sum() / bounded.sum().clamp_min(1)
             loss = loss + self_imitation
         out["loss"] = loss
         return TensorDict(out)
