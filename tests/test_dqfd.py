@@ -226,16 +226,17 @@ def test_finished_episodes_carry_their_discounted_return(sketches):
     env = SketchEnv(references, 2, pixel_strokes=4, total_strokes=4, seed=0)
     torch.manual_seed(0)
     with torch.no_grad():
-        steps = env.rollout(6, break_when_any_done=False)  # [2, 6]: one episode of 4 steps, then 2 of the next
+        steps = env.rollout(8, break_when_any_done=False)  # [2, 8]: two episodes of 4 steps
     assert steps["next", "done"].squeeze(-1)[:, 3].all()
     held = FinishedEpisodes(gamma=0.5)
     assert held.add(steps[:, :3]) is None, "no episode has ended yet"
-    finished = held.add(steps[:, 3:])
+    finished = held.add(steps[:, 3:6])
     rewards = steps["next", "reward"].squeeze(-1)[:, :4]
     by_hand = torch.stack([rewards[:, t:].mul(0.5 ** torch.arange(4 - t)).sum(-1) for t in range(4)], dim=1)
     assert finished.shape == (8,) and torch.allclose(finished["return_bound"], by_hand.reshape(-1))
     assert torch.equal(finished["action"], steps["action"][:, :4].reshape(-1))
-    assert held.pending.shape == (2, 2), "the next episode's first steps wait for its end"
+    second = held.add(steps[:, 6:])
+    assert torch.equal(second["action"], steps["action"][:, 4:].reshape(-1)), "the next episode's first steps waited"
     assert torch.allclose(episode_returns(torch.ones(1, 4), torch.tensor([[False, True, False, True]]), 0.5),
                           torch.tensor([[1.5, 1.0, 1.5, 1.0]]))
 

@@ -208,23 +208,24 @@ class FinishedEpisodes:
     """
 
     def __init__(self, gamma: float) -> None:
-        self.gamma, self.pending = float(gamma), None
+        self.gamma, self.pending = float(gamma), []  # the batches of the episodes under way
 
     def add(self, data: TensorDict) -> TensorDict | None:
         """Append a collector batch; return the transitions ``[N]`` of the episodes it ended, or None."""
         data = data.select(*LOSS_KEYS, ("next", "done")).clone()  # the collector may reuse its batch
-        pending = data if self.pending is None else torch.cat([self.pending, data], dim=1)
-        done = pending["next", "done"].squeeze(-1)
+        done = data["next", "done"].squeeze(-1)
         ends = done.all(0)
         if not torch.equal(done.any(0), ends):
             raise RuntimeError("dqn.self_imitation needs the batched env's episodes to end together, but at steps "
-                               f"{done.any(0).logical_and(~ends).nonzero().flatten().tolist()} only some did")
+                               f"{done.any(0).logical_and(~ends).nonzero().flatten().tolist()} of this batch only some did")
         if not ends.any():
-            self.pending = pending
+            self.pending.append(data)
             return None
         cut = int(ends.nonzero().max()) + 1
-        finished, self.pending = pending[:, :cut], pending[:, cut:] if cut < pending.shape[1] else None
-        finished["return_bound"] = episode_returns(finished["next", "reward"].squeeze(-1), done[:, :cut], self.gamma)
+        finished = torch.cat([*self.pending, data[:, :cut]], dim=1)  # one copy per episode, not per batch
+        self.pending = [data[:, cut:]] if cut < data.shape[1] else []
+        finished["return_bound"] = episode_returns(finished["next", "reward"].squeeze(-1),
+                                                   finished["next", "done"].squeeze(-1), self.gamma)
         return finished.exclude(("next", "done")).reshape(-1)
 
 
@@ -477,7 +478,7 @@ def chosen_agent(cfg: DictConfig, run_dir: Path) -> Path:
 class LossRows:
     """What the loss reads of replayed transitions, the same keys for every part of a batch.
 
-    ``rows(sample, margin_weight, labelled, bound_weight)``: the loss's keys of ``sample``; with the
+    ``loss_rows(sample, margin_weight, labelled, bound_weight)``: the loss's keys of ``sample``; with the
     margin term on, its ``"margin_weight"`` and ``"expert_action"`` (-1 where it has no label); with
     self-imitation on, its ``"return_bound"`` (0 without) and ``"return_bound_weight"``; with
     prioritized replay, its ``"priority_weight"`` (1 for a part drawn uniformly).
