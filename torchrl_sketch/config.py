@@ -260,6 +260,13 @@ class SelfImitationConfig:
 
 
 @dataclass
+class MunchausenConfig:
+    alpha: float = MISSING
+    tau: float = MISSING
+    clip: float = MISSING
+
+
+@dataclass
 class DQNEvalConfig:
     interval: int = MISSING
     sketches_per_category: int = MISSING
@@ -287,6 +294,7 @@ class DQNConfig:
     state_value: StateValueConfig = MISSING
     prioritized: PrioritizedReplayConfig = MISSING
     self_imitation: SelfImitationConfig = MISSING
+    munchausen: MunchausenConfig = MISSING
     checkpoint_interval: int = MISSING
     eval: DQNEvalConfig = MISSING
 
@@ -504,7 +512,7 @@ POSITIVE = (
     "env.slow_threshold", "dqn.total_strokes", "dqn.max_total_strokes", "dqn.buffer_size", "dqn.batch_size",
     "dqn.target_update", "dqn.updates_per_batch", "dqn.checkpoint_interval", "dqn.n_steps", "dqn.eval.interval",
     "dqn.eval.sketches_per_category", "dqn.demonstrations.episodes", "optim.lr", "dqn.state_value.hidden", "dqn.state_value.lr",
-    "dqn.state_value.fit_lr",
+    "dqn.state_value.fit_lr", "dqn.munchausen.tau",
     "pretrain.epochs", "pretrain.batch_size", "pretrain.lr", "pretrain.lr_end", "pretrain.max_strokes", "pretrain.total_strokes",
     "pretrain.references_per_refresh", "pretrain.refresh_every", "pretrain.log_interval",
     "pretrain.checkpoint_interval", "pretrain.eval.interval", "pretrain.eval.heldout_references",
@@ -531,7 +539,7 @@ NON_NEGATIVE = (
 )
 PROBABILITIES = (
     "data.test_fraction", "data.val_fraction", "dqn.gamma", "dqn.epsilon", "dqn.demonstrations.share", "dqn.prioritized.beta",
-    "dqn.prioritized.beta_end", "dqn.self_imitation.share", "classifier.test_fraction", "classifier.model.dropout",
+    "dqn.prioritized.beta_end", "dqn.self_imitation.share", "dqn.munchausen.alpha", "classifier.test_fraction", "classifier.model.dropout",
     "classifier.augment.truncate_prob", "classifier.augment.stroke_prefix_prob", "classifier.augment.empty_prob",
     "classifier.augment.stroke_dropout",
     "classifier.eval.prefix_fraction", "pretrain.style.lift_probability", "pretrain.style.turn_probability",
@@ -565,6 +573,13 @@ def validate(cfg: DictConfig) -> DictConfig:
     if None not in shares and sum(shares) >= 1:
         errors.append(f"dqn.demonstrations.share={shares[0]} + dqn.self_imitation.share={shares[1]} >= 1: the rest of "
                       "every batch is the agent's fresh transitions, so expected the two shares to sum below 1")
+    alpha, n_steps = OmegaConf.select(cfg, "dqn.munchausen.alpha"), OmegaConf.select(cfg, "dqn.n_steps")
+    if alpha and n_steps is not None and n_steps != 1:
+        errors.append(f"dqn.munchausen.alpha={alpha} with dqn.n_steps={n_steps}: the Munchausen term rewards the first "
+                      "action of a one-step transition, so expected dqn.n_steps=1 or dqn.munchausen.alpha=0")
+    clip = OmegaConf.select(cfg, "dqn.munchausen.clip")
+    if clip is not None and clip > 0:
+        errors.append(f"dqn.munchausen.clip={clip}: it is the lower clip of tau * log pi <= 0, so expected a number <= 0")
     canvas_size = OmegaConf.select(cfg, "data.canvas_size")
     if canvas_size is not None and canvas_size < 36:
         errors.append(f"data.canvas_size={canvas_size}: the global network of Table 1 needs at least 36 pixels")

@@ -50,3 +50,7 @@ self_imitation:             # self-imitation on the agent's own finished episode
   share: 0.0                # Q-learning, Tang 2020), beyond the paper: this share of every batch is drawn from them,
   weight: 1.0               # each transition with its discounted return G, and weight * loss(Q(s, a), max(G, Q)) lifts
                             # Q(s, a) to what the agent once achieved from there (never lowers it)
+munchausen:                 # Munchausen-DQN (Vieillard et al. 2020), beyond the paper: the target is r + alpha * clip(tau *
+  alpha: 0.0                # log pi(a|s), clip, 0) + gamma * sum_a' pi(a'|s') (Q(s', a') - tau * log pi(a'|s')), pi the
+  tau: 0.03                 # target network's softmax(Q / tau); alpha 0: off. The paper's alpha 0.9, tau 0.03, clip -1
+  clip: -1.0                # (its rewards lie in [-1, 1], as these per-stroke gains mostly do); needs n_steps 1

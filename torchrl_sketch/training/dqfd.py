@@ -26,6 +26,12 @@ supervised signal during TD learning:
   what the agent once achieved from there and never pulls it down: an exploratory action that drew
   more than the greedy one's value can overtake it, which the margin term on the expert's action
   alone never allows;
+* Munchausen-DQN (Vieillard et al., 2020): the target adds ``alpha * clip(tau * log pi(a|s), clip, 0)``
+  to the reward and bootstraps from the soft value ``sum_a' pi(a'|s') (Q(s', a') - tau * log pi(a'|s'))``
+  instead of Double-DQN's argmax, ``pi = softmax(Q_target / tau)`` over the moves the agent may make.
+  The bonus is a penalty on every action the target network's policy does not take, by how far it
+  trails: implicit KL regularisation toward the previous policy, so a TD step re-ranks an action only
+  where the returns say so for several target periods, not where a near-tie flips by noise;
 * :class:`StateValue`: a separate state-value network ``V(s)`` added to every Q-value inside the TD
   error only (``dqn.state_value``). TD's targets differ from the pre-trained values mostly by a
   per-state amount (how much ink is left, how the episode will go); through one network that error
@@ -59,22 +65,25 @@ class DQfDLoss(DQNLoss):
     key: no margin term); the TD term is weighted by ``td_weight``. With ``n_steps=1``, ``td_weight=1``
     and no margin this is exactly ``DQNLoss(double_dqn=True)``. A sample's ``"return_bound"`` and
     ``"return_bound_weight"`` add the self-imitation term of the module docstring. A sample's
-    ``"priority_weight"`` (prioritized replay's importance weight) scales its TD term. Returns
+    ``"priority_weight"`` (prioritized replay's importance weight) scales its TD term. With
+    ``munchausen=(alpha, tau, clip)`` the target is Munchausen-DQN's (module docstring; one-step
+    transitions with the current state's ``"action_mask"``). Returns
     ``"loss"`` (what to minimise), ``"loss_td"`` (before ``td_weight``), ``"loss_margin"``,
-    ``"loss_self_imitation"`` and ``"self_imitation_active"`` (the share of self-imitation rows whose
-    return lies above their Q-value), and writes each sample's ``|TD error|`` into the input as
+    ``"loss_self_imitation"``, ``"self_imitation_active"`` (the share of self-imitation rows whose
+    return lies above their Q-value) and ``"munchausen_bonus"`` (its mean over the batch), and writes each sample's ``|TD error|`` into the input as
     ``"td_error"``, the priority it goes back to the buffer with.
     """
 
     def __init__(self, value_network, *, gamma: float, n_steps: int, margin: float, loss_function: str,
                  action_space, td_weight: float, state_value: StateValue | None = None,
-                 mask_next_actions: bool = False) -> None:
+                 mask_next_actions: bool = False, munchausen: tuple[float, float, float] | None = None) -> None:
         super().__init__(value_network, loss_function=loss_function, delay_value=True, double_dqn=True,
                          action_space=action_space)
         self.bootstrap_discount = float(gamma) ** int(n_steps)
         self.margin = float(margin)
         self.td_weight = float(td_weight)
         self.mask_next_actions = bool(mask_next_actions)
+        self.munchausen = None if munchausen is None else tuple(float(value) for value in munchausen)
         self.state_value = state_value
         self.target_state_value = None if state_value is None else copy.deepcopy(state_value).requires_grad_(False)
 
@@ -101,10 +110,22 @@ class DQfDLoss(DQNLoss):
             next_action = online_next.argmax(-1)
             with self.target_value_network_params.to_module(self.value_network, preserve_module_state=False):
                 next_q = self.value_network(following).get("action_value")
-            next_value = next_q.gather(-1, next_action.unsqueeze(-1)).squeeze(-1)
+                if self.munchausen is not None:
+                    target_q = self.value_network(tensordict.select(*OBSERVATION_KEYS).clone(False)).get("action_value")
+            reward = tensordict.get(("next", "reward")).squeeze(-1)
+            if self.munchausen is not None:
+                alpha, tau, clip = self.munchausen
+                next_allowed = following.get("action_mask") if self.mask_next_actions else None
+                next_value = soft_value(next_q.float(), tau, next_allowed)
+                allowed = tensordict.get("action_mask") if self.mask_next_actions else None
+                log_pi = scaled_log_policy(target_q.float(), tau, allowed)
+                taken = log_pi.gather(-1, tensordict.get("action").unsqueeze(-1)).squeeze(-1)
+                bonus = alpha * taken.clamp(clip, 0.0)
+                reward = reward + bonus
+            else:
+                next_value = next_q.gather(-1, next_action.unsqueeze(-1)).squeeze(-1)
             if self.state_value is not None:
                 next_value = next_value + self.target_state_value(following)
-            reward = tensordict.get(("next", "reward")).squeeze(-1)
             alive = 1.0 - tensordict.get(("next", "terminated")).squeeze(-1).float()
             target = reward + self.bootstrap_discount * alive * next_value
         td_terms = distance_loss(chosen, target, self.loss_function)
@@ -112,6 +133,8 @@ class DQfDLoss(DQNLoss):
         importance = tensordict.get("priority_weight", None)
         loss_td = td_terms.mean() if importance is None else (importance * td_terms).mean()
         out = {"loss_td": loss_td.detach()}
+        if self.munchausen is not None:
+            out["munchausen_bonus"] = bonus.mean()
         loss = self.td_weight * loss_td
         weights = tensordict.get("margin_weight", None)
         if weights is not None:
@@ -129,6 +152,22 @@ class DQfDLoss(DQNLoss):
             loss = loss + self_imitation
         out["loss"] = loss
         return TensorDict(out)
+
+
+def scaled_log_policy(q_values: torch.Tensor, tau: float, allowed: torch.Tensor | None = None) -> torch.Tensor:
+    """``tau * log softmax(Q / tau)`` ``[N, A]``: 0 for the greedy action, about ``Q(s, a) - max Q(s)`` for the
+    others when ``tau`` is small; ``-inf`` where ``allowed`` (bool ``[N, A]``) is False."""
+    if allowed is not None:
+        q_values = q_values.masked_fill(~allowed, -float("inf"))
+    return tau * torch.log_softmax(q_values / tau, dim=-1)
+
+
+def soft_value(q_values: torch.Tensor, tau: float, allowed: torch.Tensor | None = None) -> torch.Tensor:
+    """``sum_a pi(a) (Q(a) - tau log pi(a))`` ``[N]`` with ``pi = softmax(Q / tau)`` over the ``allowed`` actions:
+    the entropy-regularised state value, ``max Q`` as ``tau -> 0``."""
+    scaled = scaled_log_policy(q_values, tau, allowed)
+    terms = torch.exp(scaled / tau) * (q_values - scaled)
+    return torch.where(torch.isfinite(scaled), terms, torch.zeros_like(terms)).sum(-1)
 
 
 class StateValue(nn.Module):

@@ -23,7 +23,8 @@ the per-state part of it (``state_value``), and prioritized replay of the agent'
 ``|TD error| ** alpha``, each weighted by its importance weight, ``beta`` annealed to ``beta_end``
 (``prioritized``), and self-imitation on the agent's own finished episodes, a share of every batch
 drawn from them with the return that followed each transition as a lower bound on its Q-value
-(Oh et al., 2018; Tang, 2020; ``self_imitation``).
+(Oh et al., 2018; Tang, 2020; ``self_imitation``), and Munchausen-DQN's scaled log-policy bonus and
+soft bootstrap (Vieillard et al., 2020; ``munchausen``).
 
 Checkpoints are atomic and carry everything needed to resume with the same step count; every
 ``eval.interval`` strokes the greedy agent redraws the validation sketches (``eval/similarity``),
@@ -73,7 +74,7 @@ from torchrl_sketch.training.expert import EXPERT_IN_KEYS, SketchExpert, expert_
 
 CHECKPOINT = "checkpoints/dqn_last.pt"
 BEST_CHECKPOINT = "checkpoints/dqn_best.pt"
-LOSS_KEYS = (*OBSERVATION_KEYS, "action",
+LOSS_KEYS = (*OBSERVATION_KEYS, "action_mask", "action",
              *(("next", key) for key in (*OBSERVATION_KEYS, "action_mask", "reward", "terminated")))
 """What the TD loss reads of a transition."""
 
@@ -174,7 +175,8 @@ def make_loss(cfg: DictConfig, actor, action_spec) -> DQNLoss:
     """
     dqn = cfg.dqn
     plain = (dqn.n_steps == 1 and not uses_margin(cfg) and dqn.td_weight == 1 and not dqn.state_value.enabled
-             and not cfg.model.avoid_revisits and not dqn.prioritized.enabled and dqn.self_imitation.share == 0)
+             and not cfg.model.avoid_revisits and not dqn.prioritized.enabled and dqn.self_imitation.share == 0
+             and dqn.munchausen.alpha == 0)
     if plain:
         loss = DQNLoss(actor, loss_function=dqn.loss_function.value, delay_value=True, double_dqn=True,
                        action_space=action_spec)
@@ -184,7 +186,9 @@ def make_loss(cfg: DictConfig, actor, action_spec) -> DQNLoss:
                    if dqn.state_value.enabled else None)
     return DQfDLoss(actor, gamma=dqn.gamma, n_steps=dqn.n_steps, margin=dqn.margin.margin,
                     loss_function=dqn.loss_function.value, action_space=action_spec, td_weight=dqn.td_weight,
-                    state_value=state_value, mask_next_actions=bool(cfg.model.avoid_revisits))
+                    state_value=state_value, mask_next_actions=bool(cfg.model.avoid_revisits),
+                    munchausen=(dqn.munchausen.alpha, dqn.munchausen.tau, dqn.munchausen.clip)
+                    if dqn.munchausen.alpha > 0 else None)
 
 
 def make_optimizer(cfg: DictConfig, loss_module: DQNLoss) -> torch.optim.Adam:
