@@ -59,6 +59,23 @@ def test_demonstrations_and_self_imitation_leave_room_for_fresh_transitions():
     compose_config("train", ["dqn.demonstrations.share=0.5", "dqn.self_imitation.share=0.25"])
 
 
+def test_munchausen_needs_one_step_transitions_and_a_lower_clip():
+    with pytest.raises(ConfigError, match=r"dqn.munchausen.alpha=0.9 with dqn.n_steps=3: .* expected dqn.n_steps=1"):
+        compose_config("train", ["dqn.munchausen.alpha=0.9", "dqn.n_steps=3"])
+    with pytest.raises(ConfigError, match=r"dqn.munchausen.clip=0.5: .* expected a number <= 0"):
+        compose_config("train", ["dqn.munchausen.alpha=0.9", "dqn.munchausen.clip=0.5"])
+    with pytest.raises(ConfigError, match=r"dqn.munchausen.tau=0.0: expected a number > 0"):
+        compose_config("train", ["dqn.munchausen.tau=0"])
+    compose_config("train", ["dqn.munchausen.alpha=0.9", "dqn.n_steps=1"])
+    compose_config("train", ["dqn.n_steps=3"])  # alpha 0: off, any n
+
+
+def test_the_guide_leaves_the_agent_some_moves_of_every_episode():
+    with pytest.raises(ConfigError, match=r"dqn.guide.horizon=150: .* expected a horizon below 150"):
+        compose_config("train", ["dqn.guide.horizon=150"])
+    compose_config("train", ["dqn.guide.horizon=149"])
+
+
 def test_the_command_line_fails_before_loading_any_data(tmp_path):
     """A bad override stops the real entry point at once, even with no data root at all."""
     result = subprocess.run(

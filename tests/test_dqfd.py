@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 from tensordict import TensorDict
+from tensordict.nn import TensorDictModule, TensorDictSequential
 
 from torchrl_sketch import canvas
 from torchrl_sketch.config import compose_config
@@ -26,6 +27,7 @@ from torchrl_sketch.training.dqfd import (
 )
 from torchrl_sketch.training.dqn import (
     FinishedEpisodes,
+    GuidedStart,
     load_replay_state,
     make_replay_buffer,
     replay_state,
@@ -183,6 +185,56 @@ def test_margin_loss_and_n_step_target_match_a_hand_computation(sketches):
     assert large_margin_loss(leading, torch.tensor([2]), margin).item() == 0.0, "a lead of the margin costs nothing"
 
 
+def test_munchausen_target_matches_a_hand_computation(sketches):
+    """The target network's ``tau * log pi`` of the taken move, clipped, is added to the reward and the next
+    state's soft value over its allowed moves replaces the argmax; alpha 0 with a tiny tau is Double DQN's
+    target again while the two networks agree on the argmax."""
+    references, _ = sketches
+    torch.manual_seed(0)
+    env = SketchEnv(references, 4, pixel_strokes=30, total_strokes=30, seed=0)
+    actor = make_qvalue_actor()
+    gamma, (alpha, tau, clip) = 0.9, (0.9, 0.5, -5.0)
+    loss_module = DQfDLoss(actor, gamma=gamma, n_steps=1, margin=0.8, loss_function="l2", action_space=env.action_spec,
+                           td_weight=1.0, mask_next_actions=True, munchausen=(alpha, tau, clip))
+    with torch.no_grad():
+        loss_module.target_value_network_params.apply(lambda p: p.add_(0.05 * torch.randn_like(p)))
+    td = env.reset()
+    td["action"] = torch.tensor([3, 130, 200, 60])
+    td = env.step(td)
+    td["next", "terminated"] = td["next", "done"] = torch.tensor([[False], [True], [False], [False]])
+    td["action_mask"][0, 5] = False  # one ruled-out move of the first state and a whole column of the next
+    td["next", "action_mask"][:, 7] = False
+
+    with torch.no_grad():
+        q = actor(td.clone())["action_value"].gather(-1, td["action"][:, None]).squeeze(-1)
+        with loss_module.target_value_network_params.to_module(actor):
+            q_target = actor(td.clone())["action_value"].double()
+            q_target_next = actor(td["next"].clone())["action_value"].double()
+    bonus, soft = [], []
+    for i in range(4):
+        allowed = td["action_mask"][i].nonzero().flatten()
+        logits = q_target[i, allowed] / tau
+        log_pi = logits - torch.logsumexp(logits, 0)
+        taken = (allowed == td["action"][i]).nonzero().flatten()  # move 60 of the last state is ruled out
+        bonus.append(alpha * (min(max(tau * float(log_pi[taken]), clip), 0.0) if len(taken) else clip))
+        allowed = td["next", "action_mask"][i].nonzero().flatten()
+        logits = q_target_next[i, allowed] / tau
+        pi = torch.softmax(logits, 0)
+        soft.append(float((pi * (q_target_next[i, allowed] - tau * torch.log_softmax(logits, 0))).sum()))
+    alive = (~td["next", "terminated"].squeeze(-1)).double()
+    target = td["next", "reward"].squeeze(-1).double() + torch.tensor(bonus) + gamma * alive * torch.tensor(soft)
+    assert bonus[3] == alpha * clip and alpha * clip < min(bonus[:3]) < 0, "a trailing move pays, a ruled-out one the clip"
+    out = loss_module(td)
+    assert out["loss_td"].item() == pytest.approx((q.double() - target).square().mean().item(), rel=1e-4)
+    assert out["munchausen_bonus"].item() == pytest.approx(sum(bonus) / 4, rel=1e-4)
+
+    # Fresh losses, so that the target network is the online one: the soft value's max is Double DQN's bootstrap.
+    options = dict(gamma=gamma, n_steps=1, margin=0.8, loss_function="l2", action_space=env.action_spec, td_weight=1.0,
+                   mask_next_actions=True)
+    vanishing = DQfDLoss(actor, **options, munchausen=(0.0, 1e-4, clip))
+    assert vanishing(td)["loss_td"].item() == pytest.approx(DQfDLoss(actor, **options)(td)["loss_td"].item(), rel=1e-4)
+
+
 def test_self_imitation_lifts_q_to_the_return_and_never_lowers_it(sketches):
     """``"return_bound"``: rows whose return lies above Q(s, a) pay ``weight * (G - Q)^2`` (l2) and get a
     gradient that raises Q; rows below it, or with weight 0, pay nothing and get no gradient from it."""
@@ -217,6 +269,30 @@ def test_self_imitation_lifts_q_to_the_return_and_never_lowers_it(sketches):
             p.sub_(1e-3 * p.grad)
         after = actor(td.clone())["action_value"].gather(-1, td["action"][:, None]).squeeze(-1)
     assert (after[[0, 2]] > chosen[[0, 2]]).all()
+
+
+def test_the_guide_makes_the_first_moves_of_each_episode_then_hands_over(sketches):
+    """``GuidedStart``: in every episode the expert's moves up to a switch step drawn in 0..horizon, the
+    agent's from there on; a new horizon applies from the next episode's start."""
+    references, expert = sketches
+    env = SketchEnv(references, 6, pixel_strokes=8, total_strokes=8, seed=0)
+    agent_action = 117  # the agent: one fixed move
+    agent = TensorDictModule(lambda step: torch.full_like(step, agent_action).squeeze(-1), in_keys=["step_count"],
+                             out_keys=["action"])
+    guide = GuidedStart(expert, horizon=5, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        steps = env.rollout(16, TensorDictSequential(agent, guide), break_when_any_done=False)  # [6, 16]
+        guide.horizon = 0
+        after = env.rollout(8, TensorDictSequential(agent, guide), break_when_any_done=False)
+        labels = expert(*(steps[key] for key in EXPERT_IN_KEYS)).reshape(steps.shape)
+    for episode in (slice(0, 8), slice(8, 16)):
+        actions, expert_actions = steps["action"][:, episode], labels[:, episode]
+        guided = actions != agent_action
+        switch = guided.sum(1)  # expert moves come first, then the agent's alone
+        assert torch.equal(guided, torch.arange(8) < switch[:, None])
+        assert torch.equal(actions[guided], expert_actions[guided]) and int(switch.max()) <= 5
+    assert steps["action"].ne(agent_action).sum(1).gt(0).all(), "every env was guided for some moves"
+    assert after["action"].eq(agent_action).all(), "horizon 0: the agent alone"
 
 
 def test_finished_episodes_carry_their_discounted_return(sketches):

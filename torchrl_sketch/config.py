@@ -267,6 +267,12 @@ class MunchausenConfig:
 
 
 @dataclass
+class GuideConfig:
+    horizon: int = MISSING
+    horizon_end: int = MISSING
+
+
+@dataclass
 class DQNEvalConfig:
     interval: int = MISSING
     sketches_per_category: int = MISSING
@@ -295,6 +301,7 @@ class DQNConfig:
     prioritized: PrioritizedReplayConfig = MISSING
     self_imitation: SelfImitationConfig = MISSING
     munchausen: MunchausenConfig = MISSING
+    guide: GuideConfig = MISSING
     checkpoint_interval: int = MISSING
     eval: DQNEvalConfig = MISSING
 
@@ -531,7 +538,7 @@ POSITIVE = (
 NON_NEGATIVE = (
     "data.margin", "dqn.warmup_frames", "dqn.td_weight", "dqn.state_value.fit_steps", "dqn.margin.weight", "dqn.margin.agent_weight",
     "dqn.margin.agent_weight_end", "dqn.margin.margin", "dqn.calibration.ridge", "dqn.prioritized.alpha",
-    "dqn.self_imitation.weight", "env.step_penalty", "env.pixel_strokes", "dqn.pixel_strokes", "collector.init_random_frames",
+    "dqn.self_imitation.weight", "dqn.guide.horizon", "dqn.guide.horizon_end", "env.step_penalty", "env.pixel_strokes", "dqn.pixel_strokes", "collector.init_random_frames",
     "collector.num_workers", "classifier.train.weight_decay", "classifier.augment.max_shift",
     "classifier.augment.stroke_jitter", "classifier.augment.max_scale", "classifier.augment.max_rotation_deg",
     "pretrain.style.long_move_bias", "pretrain.dagger.refine.runs", "batching.redraw.quiet_ms", "batching.redraw.max_wait_ms",
@@ -577,6 +584,12 @@ def validate(cfg: DictConfig) -> DictConfig:
     if alpha and n_steps is not None and n_steps != 1:
         errors.append(f"dqn.munchausen.alpha={alpha} with dqn.n_steps={n_steps}: the Munchausen term rewards the first "
                       "action of a one-step transition, so expected dqn.n_steps=1 or dqn.munchausen.alpha=0")
+    total = OmegaConf.select(cfg, "dqn.total_strokes")
+    for key in ("dqn.guide.horizon", "dqn.guide.horizon_end"):
+        horizon = OmegaConf.select(cfg, key)
+        if horizon is not None and total is not None and horizon >= total:
+            errors.append(f"{key}={horizon}: the expert would make every move of a {total}-stroke episode "
+                          f"(dqn.total_strokes), so expected a horizon below {total}")
     clip = OmegaConf.select(cfg, "dqn.munchausen.clip")
     if clip is not None and clip > 0:
         errors.append(f"dqn.munchausen.clip={clip}: it is the lower clip of tau * log pi <= 0, so expected a number <= 0")

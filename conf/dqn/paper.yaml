@@ -53,4 +53,7 @@ self_imitation:             # self-imitation on the agent's own finished episode
 munchausen:                 # Munchausen-DQN (Vieillard et al. 2020), beyond the paper: the target is r + alpha * clip(tau *
   alpha: 0.0                # log pi(a|s), clip, 0) + gamma * sum_a' pi(a'|s') (Q(s', a') - tau * log pi(a'|s')), pi the
   tau: 0.03                 # target network's softmax(Q / tau); alpha 0: off. The paper's alpha 0.9, tau 0.03, clip -1
-  clip: -1.0                # (its rewards lie in [-1, 1], as these per-stroke gains mostly do); needs n_steps 1
+  clip: -1.0                # (on rewards clipped to [-1, 1]); needs n_steps 1
+guide:                      # jump-start RL (Uchendu et al. 2023, random switching), beyond the paper: the expert makes
+  horizon: 0                # the first h moves of each training episode, the agent the rest, h uniform in 0..H as the
+  horizon_end: 0            # episode starts; H linear from horizon to horizon_end over max_total_strokes (0, 0: off)

@@ -23,8 +23,9 @@ the per-state part of it (``state_value``), and prioritized replay of the agent'
 ``|TD error| ** alpha``, each weighted by its importance weight, ``beta`` annealed to ``beta_end``
 (``prioritized``), and self-imitation on the agent's own finished episodes, a share of every batch
 drawn from them with the return that followed each transition as a lower bound on its Q-value
-(Oh et al., 2018; Tang, 2020; ``self_imitation``), and Munchausen-DQN's scaled log-policy bonus and
-soft bootstrap (Vieillard et al., 2020; ``munchausen``).
+(Oh et al., 2018; Tang, 2020; ``self_imitation``), Munchausen-DQN's scaled log-policy bonus and
+soft bootstrap (Vieillard et al., 2020; ``munchausen``), and jump-start episodes whose first moves
+are the expert's (Uchendu et al., 2023; ``guide``).
 
 Checkpoints are atomic and carry everything needed to resume with the same step count; every
 ``eval.interval`` strokes the greedy agent redraws the validation sketches (``eval/similarity``),
@@ -40,8 +41,8 @@ import torch
 import tqdm
 from hydra.utils import instantiate
 from omegaconf import DictConfig
-from tensordict import TensorDict
-from tensordict.nn import TensorDictSequential
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, PrioritizedSampler, ReplayBuffer, TensorDictPrioritizedReplayBuffer
 from torchrl.envs.transforms import MultiStepTransform
@@ -233,11 +234,53 @@ class FinishedEpisodes:
         return finished.exclude(("next", "done")).reshape(-1)
 
 
+class GuidedStart(TensorDictModuleBase):
+    """Jump-start RL's guide (Uchendu et al., 2023, its random-switching form): the closed-loop expert
+    makes the first ``h`` moves of each training episode and the epsilon-greedy agent the rest, ``h``
+    drawn uniformly from ``0..horizon`` as the episode starts.
+
+    The agent so starts from the partial drawings of a policy better than its own, the states where
+    a long episode of its own rarely arrives intact; its moves from there, and the expert's before,
+    go into the replay buffer like any other. The training loop lowers :attr:`horizon` as training
+    goes (:func:`guide_horizon`); evaluation never sees the guide.
+    """
+
+    in_keys = [*EXPERT_IN_KEYS, "action"]
+    out_keys = ["action"]
+
+    def __init__(self, expert: SketchExpert, horizon: int, generator: torch.Generator) -> None:
+        super().__init__()
+        self.expert, self.horizon, self.generator = expert, int(horizon), generator
+        self.switch = None  # per env: the step at which the agent takes over
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        step = tensordict.get("step_count").reshape(-1)
+        starting = step == 0
+        if self.switch is None:
+            self.switch = torch.zeros_like(step)
+        if starting.any():
+            drawn = torch.randint(self.horizon + 1, (int(starting.sum()),), generator=self.generator)
+            self.switch[starting] = drawn.to(step.device)
+        guided = step < self.switch
+        if guided.any():
+            expert_action = self.expert(*(tensordict.get(key) for key in EXPERT_IN_KEYS)).reshape(-1)
+            action = tensordict.get("action")
+            tensordict.set("action", torch.where(guided, expert_action, action.reshape(-1)).reshape(action.shape))
+        return tensordict
+
+
+def guide_horizon(cfg: DictConfig, frames: int) -> int:
+    """The guide's largest horizon after ``frames`` strokes: linear from ``horizon`` to ``horizon_end``."""
+    guide, progress = cfg.dqn.guide, min(frames / cfg.dqn.max_total_strokes, 1.0)
+    return round(guide.horizon + (guide.horizon_end - guide.horizon) * progress)
+
+
 def uses_expert(cfg: DictConfig) -> bool:
     """Whether any DQfD switch needs the closed-loop expert."""
     dqn = cfg.dqn
     calibrates_to_expert = dqn.calibration.enabled and dqn.calibration.source.value == "expert"
-    return labels_agent_transitions(cfg) or dqn.demonstrations.share > 0 or calibrates_to_expert
+    return (labels_agent_transitions(cfg) or dqn.demonstrations.share > 0 or calibrates_to_expert
+            or dqn.guide.horizon > 0 or dqn.guide.horizon_end > 0)
 
 
 @torch.no_grad()
@@ -298,8 +341,11 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
     env = make_env_fn()
     exploration = EGreedyModule(env.action_spec, eps_init=dqn.epsilon, eps_end=dqn.epsilon, annealing_num_steps=1,
                                 action_mask_key="action_mask" if avoid_revisits else None)
-    policy = TensorDictSequential(actor, exploration)
     expert = make_expert(cfg, references, drawings) if uses_expert(cfg) else None
+    generator = torch.Generator().manual_seed(int(cfg.seed))
+    guided = dqn.guide.horizon > 0 or dqn.guide.horizon_end > 0
+    guide = GuidedStart(expert, guide_horizon(cfg, 0), generator) if guided else None
+    policy = TensorDictSequential(actor, exploration, *([guide] if guided else []))
 
     # ---- loss, target network (synced every target_update strokes) and optimiser
     loss_module = make_loss(cfg, value_actor, env.action_spec)
@@ -319,7 +365,6 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
     own_share = round(float(dqn.self_imitation.share) * int(dqn.batch_size))
     finished_episodes = FinishedEpisodes(float(dqn.gamma)) if own_share else None
     own_buffer = ReplayBuffer(storage=LazyTensorStorage(int(dqn.buffer_size), device=device)) if own_share else None
-    generator = torch.Generator().manual_seed(int(cfg.seed))
     logger = make_logger(cfg, run_dir, "dqn")
     resuming = bool(cfg.resume) and checkpoint_path.is_file()
     calibrate = bool(dqn.calibration.enabled) and not resuming  # a resumed Q-head is calibrated already
@@ -416,6 +461,8 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
             own_buffer.extend(finished)
         frames += data.numel()
         progress.update(data.numel())
+        if guide is not None:
+            guide.horizon = guide_horizon(cfg, frames)
 
         losses = []
         if frames >= dqn.warmup_frames:
@@ -456,6 +503,8 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
             }
             if labelled:
                 metrics["train/agent_margin_weight"] = agent_margin_weight(cfg, frames)
+            if guide is not None:
+                metrics["train/guide_horizon"] = guide.horizon
             for key in losses[0].keys() if losses else ():
                 metrics[f"train/{key}"] = torch.stack([loss[key] for loss in losses]).mean().item()
             if episode_end.any():
