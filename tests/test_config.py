@@ -73,6 +73,8 @@ def test_munchausen_needs_one_step_transitions_and_a_lower_clip():
 def test_the_guide_leaves_the_agent_some_moves_of_every_episode():
     with pytest.raises(ConfigError, match=r"dqn.guide.horizon=150: .* expected a horizon below 150"):
         compose_config("train", ["dqn.guide.horizon=150"])
+    with pytest.raises(ConfigError, match=r"dqn.guide with collector.num_workers=2: .* expected collector.num_workers=0"):
+        compose_config("train", ["dqn.guide.horizon_end=10", "collector.num_workers=2"])
     compose_config("train", ["dqn.guide.horizon=149"])
 
 

@@ -590,6 +590,11 @@ def validate(cfg: DictConfig) -> DictConfig:
         if horizon is not None and total is not None and horizon >= total:
             errors.append(f"{key}={horizon}: the expert would make every move of a {total}-stroke episode "
                           f"(dqn.total_strokes), so expected a horizon below {total}")
+    guided = any(OmegaConf.select(cfg, key) for key in ("dqn.guide.horizon", "dqn.guide.horizon_end"))
+    workers = OmegaConf.select(cfg, "collector.num_workers")
+    if guided and workers:
+        errors.append(f"dqn.guide with collector.num_workers={workers}: the training loop lowers the guide's horizon "
+                      "on the policy it holds, which worker processes only copy, so expected collector.num_workers=0")
     clip = OmegaConf.select(cfg, "dqn.munchausen.clip")
     if clip is not None and clip > 0:
         errors.append(f"dqn.munchausen.clip={clip}: it is the lower clip of tau * log pi <= 0, so expected a number <= 0")

@@ -70,8 +70,9 @@ class DQfDLoss(DQNLoss):
     transitions with the current state's ``"action_mask"``). Returns
     ``"loss"`` (what to minimise), ``"loss_td"`` (before ``td_weight``), ``"loss_margin"``,
     ``"loss_self_imitation"``, ``"self_imitation_active"`` (the share of self-imitation rows whose
-    return lies above their Q-value) and ``"munchausen_bonus"`` (its mean over the batch), and writes each sample's ``|TD error|`` into the input as
-    ``"td_error"``, the priority it goes back to the buffer with.
+    return lies above their Q-value) and ``"munchausen_bonus"`` (the bonus's batch mean), and writes
+    each sample's ``|TD error|`` into the input as ``"td_error"``, the priority it goes back to the
+    buffer with.
     """
 
     def __init__(self, value_network, *, gamma: float, n_steps: int, margin: float, loss_function: str,

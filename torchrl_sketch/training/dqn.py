@@ -239,10 +239,9 @@ class GuidedStart(TensorDictModuleBase):
     makes the first ``h`` moves of each training episode and the epsilon-greedy agent the rest, ``h``
     drawn uniformly from ``0..horizon`` as the episode starts.
 
-    The agent so starts from the partial drawings of a policy better than its own, the states where
-    a long episode of its own rarely arrives intact; its moves from there, and the expert's before,
-    go into the replay buffer like any other. The training loop lowers :attr:`horizon` as training
-    goes (:func:`guide_horizon`); evaluation never sees the guide.
+    The agent so starts from partial drawings of a policy better than its own; its moves from there,
+    and the expert's before, go into the replay buffer like any other. The training loop lowers
+    :attr:`horizon` as training goes (:func:`guide_horizon`); evaluation never sees the guide.
     """
 
     in_keys = [*EXPERT_IN_KEYS, "action"]
@@ -435,6 +434,8 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
     remaining = dqn.max_total_strokes - frames
     if remaining <= 0:
         return chosen_agent(cfg, run_dir)
+    if guide is not None:  # a resumed run goes on where its schedule was
+        guide.horizon = guide_horizon(cfg, frames)
     workers = cfg.collector.num_workers
     collector = Collector(
         create_env_fn=make_env_fn if workers else env,
