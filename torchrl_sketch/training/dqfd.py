@@ -104,27 +104,26 @@ class DQfDLoss(DQNLoss):
             chosen = chosen + self.state_value(tensordict)
         with torch.no_grad():
             following = step_mdp(current, keep_other=False)
-            with self.value_network_params.data.to_module(self.value_network, preserve_module_state=False):
-                online_next = self.value_network(following.clone(False)).get("action_value")
-            if self.mask_next_actions:  # the agent's argmax skips the moves "action_mask" rules out
-                online_next = online_next.masked_fill(~following.get("action_mask"), -float("inf"))
-            next_action = online_next.argmax(-1)
+            next_allowed = following.get("action_mask") if self.mask_next_actions else None
             with self.target_value_network_params.to_module(self.value_network, preserve_module_state=False):
-                next_q = self.value_network(following).get("action_value")
+                next_q = self.value_network(following.clone(False)).get("action_value")
                 if self.munchausen is not None:
                     target_q = self.value_network(tensordict.select(*OBSERVATION_KEYS).clone(False)).get("action_value")
             reward = tensordict.get(("next", "reward")).squeeze(-1)
             if self.munchausen is not None:
                 alpha, tau, clip = self.munchausen
-                next_allowed = following.get("action_mask") if self.mask_next_actions else None
                 next_value = soft_value(next_q.float(), tau, next_allowed)
                 allowed = tensordict.get("action_mask") if self.mask_next_actions else None
                 log_pi = scaled_log_policy(target_q.float(), tau, allowed)
                 taken = log_pi.gather(-1, tensordict.get("action").unsqueeze(-1)).squeeze(-1)
                 bonus = alpha * taken.clamp(clip, 0.0)
                 reward = reward + bonus
-            else:
-                next_value = next_q.gather(-1, next_action.unsqueeze(-1)).squeeze(-1)
+            else:  # Double DQN: the online network picks the next move, the target network values it
+                with self.value_network_params.data.to_module(self.value_network, preserve_module_state=False):
+                    online_next = self.value_network(following.clone(False)).get("action_value")
+                if next_allowed is not None:  # the agent's argmax skips the moves "action_mask" rules out
+                    online_next = online_next.masked_fill(~next_allowed, -float("inf"))
+                next_value = next_q.gather(-1, online_next.argmax(-1, keepdim=True)).squeeze(-1)
             if self.state_value is not None:
                 next_value = next_value + self.target_state_value(following)
             alive = 1.0 - tensordict.get(("next", "terminated")).squeeze(-1).float()

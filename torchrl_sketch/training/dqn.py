@@ -143,10 +143,15 @@ def load_replay_state(buffer: ReplayBuffer, state: dict) -> None:
     buffer.load_state_dict(state)
 
 
+def annealed(cfg: DictConfig, start: float, end: float, frames: int) -> float:
+    """A setting after ``frames`` strokes, moved linearly from ``start`` to ``end`` over ``dqn.max_total_strokes``."""
+    progress = min(frames / cfg.dqn.max_total_strokes, 1.0)
+    return float(start + (end - start) * progress)
+
+
 def importance_beta(cfg: DictConfig, frames: int) -> float:
     """Prioritized replay's importance exponent after ``frames`` strokes: linear from ``beta`` to ``beta_end``."""
-    replay, progress = cfg.dqn.prioritized, min(frames / cfg.dqn.max_total_strokes, 1.0)
-    return float(replay.beta + (replay.beta_end - replay.beta) * progress)
+    return annealed(cfg, cfg.dqn.prioritized.beta, cfg.dqn.prioritized.beta_end, frames)
 
 
 def uses_margin(cfg: DictConfig) -> bool:
@@ -163,8 +168,7 @@ def labels_agent_transitions(cfg: DictConfig) -> bool:
 
 def agent_margin_weight(cfg: DictConfig, frames: int) -> float:
     """The margin weight of the agent's transitions after ``frames`` strokes: linear from start to end."""
-    margin, progress = cfg.dqn.margin, min(frames / cfg.dqn.max_total_strokes, 1.0)
-    return float(margin.agent_weight + (margin.agent_weight_end - margin.agent_weight) * progress)
+    return annealed(cfg, cfg.dqn.margin.agent_weight, cfg.dqn.margin.agent_weight_end, frames)
 
 
 def make_loss(cfg: DictConfig, actor, action_spec) -> DQNLoss:
@@ -270,16 +274,19 @@ class GuidedStart(TensorDictModuleBase):
 
 def guide_horizon(cfg: DictConfig, frames: int) -> int:
     """The guide's largest horizon after ``frames`` strokes: linear from ``horizon`` to ``horizon_end``."""
-    guide, progress = cfg.dqn.guide, min(frames / cfg.dqn.max_total_strokes, 1.0)
-    return round(guide.horizon + (guide.horizon_end - guide.horizon) * progress)
+    return round(annealed(cfg, cfg.dqn.guide.horizon, cfg.dqn.guide.horizon_end, frames))
+
+
+def uses_guide(cfg: DictConfig) -> bool:
+    """Whether the expert makes the first moves of any training episode (``dqn.guide``)."""
+    return cfg.dqn.guide.horizon > 0 or cfg.dqn.guide.horizon_end > 0
 
 
 def uses_expert(cfg: DictConfig) -> bool:
     """Whether any DQfD switch needs the closed-loop expert."""
     dqn = cfg.dqn
     calibrates_to_expert = dqn.calibration.enabled and dqn.calibration.source.value == "expert"
-    return (labels_agent_transitions(cfg) or dqn.demonstrations.share > 0 or calibrates_to_expert
-            or dqn.guide.horizon > 0 or dqn.guide.horizon_end > 0)
+    return labels_agent_transitions(cfg) or dqn.demonstrations.share > 0 or calibrates_to_expert or uses_guide(cfg)
 
 
 @torch.no_grad()
@@ -342,9 +349,8 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
                                 action_mask_key="action_mask" if avoid_revisits else None)
     expert = make_expert(cfg, references, drawings) if uses_expert(cfg) else None
     generator = torch.Generator().manual_seed(int(cfg.seed))
-    guided = dqn.guide.horizon > 0 or dqn.guide.horizon_end > 0
-    guide = GuidedStart(expert, guide_horizon(cfg, 0), generator) if guided else None
-    policy = TensorDictSequential(actor, exploration, *([guide] if guided else []))
+    guide = GuidedStart(expert, guide_horizon(cfg, 0), generator) if uses_guide(cfg) else None
+    policy = TensorDictSequential(actor, exploration, *([guide] if guide is not None else []))
 
     # ---- loss, target network (synced every target_update strokes) and optimiser
     loss_module = make_loss(cfg, value_actor, env.action_spec)
