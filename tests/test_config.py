@@ -88,3 +88,17 @@ def test_the_command_line_fails_before_loading_any_data(tmp_path):
     assert result.returncode != 0
     assert "env.total_strokes=-5: expected a number > 0" in result.stderr
     assert "data root" not in result.stderr
+
+
+def test_restarts_need_the_loops_own_env_and_episodes_that_may_start_anywhere():
+    with pytest.raises(ConfigError, match=r"dqn.restart.share=0.5 with collector.num_workers=2: .* expected collector.num_workers=0"):
+        compose_config("train", ["dqn.restart.share=0.5", "collector.num_workers=2"])
+    with pytest.raises(ConfigError, match=r"dqn.restart.share=0.5 with dqn.self_imitation.share=0.2: .* start and end together"):
+        compose_config("train", ["dqn.restart.share=0.5", "dqn.self_imitation.share=0.2"])
+    with pytest.raises(ConfigError, match=r"dqn.restart.share=0.5 with dqn.guide.horizon=20: "):
+        compose_config("train", ["dqn.restart.share=0.5", "dqn.guide.horizon=20"])
+    with pytest.raises(ConfigError, match=r"dqn.restart.share=1.5: expected a number in \[0, 1\]"):
+        compose_config("train", ["dqn.restart.share=1.5"])
+    with pytest.raises(ConfigError, match=r"dqn.restart.per_episode=0: expected a number > 0"):
+        compose_config("train", ["dqn.restart.per_episode=0"])
+    compose_config("train", ["dqn.restart.share=0.5", "+experiment=shipped"])

@@ -26,6 +26,8 @@ from torchrl_sketch.training.dqfd import (
     monte_carlo_returns,
 )
 from torchrl_sketch.training.dqn import (
+    RESTART_KEYS,
+    FailedStates,
     FinishedEpisodes,
     GuidedStart,
     load_replay_state,
@@ -293,6 +295,49 @@ def test_the_guide_makes_the_first_moves_of_each_episode_then_hands_over(sketche
         assert torch.equal(actions[guided], expert_actions[guided]) and int(switch.max()) <= 5
     assert steps["action"].ne(agent_action).sum(1).gt(0).all(), "every env was guided for some moves"
     assert after["action"].eq(agent_action).all(), "horizon 0: the agent alone"
+
+
+def test_restarts_resume_the_agents_failed_episodes_exactly_where_they_were(sketches):
+    """``FailedStates`` pools states of episodes that end with ink left, only those right after an inking
+    move, ``per_episode`` of each; a reset restarted from one of them continues as the original did."""
+    references, expert = sketches
+    env = SketchEnv(references, 9, pixel_strokes=12, total_strokes=12, seed=0)
+    random_moves = TensorDictModule(
+        lambda mask: torch.multinomial(mask.float(), 1, generator=torch.Generator().manual_seed(1)).squeeze(-1),
+        in_keys=["action_mask"], out_keys=["action"])
+    with torch.no_grad():
+        episodes = env.rollout(12, random_moves, break_when_any_done=False)  # 12 random moves draw too little
+    failed_states = FailedStates(share=1.0, per_episode=3, capacity=100, num_envs=9, canvas_size=env.canvas_size,
+                                 generator=torch.Generator().manual_seed(0))
+    failed_states.add(episodes[:, :5])  # batches cut mid-episode, as the collector's
+    assert len(failed_states.pool) == 0, "nothing pooled before an episode ends"
+    failed_states.add(episodes[:, 5:])
+    inked = (episodes["next", "canvas"] != episodes["canvas"]).any(-1) & ~episodes["next", "done"].squeeze(-1)
+    assert len(failed_states.pool) == int(inked.sum(1).clamp(max=3).sum()) > 0
+    pooled = failed_states.pool[:]
+    observed = {(int(e), int(t)) for e, t in inked.nonzero()}
+    for row in pooled:
+        matches = [(e, t) for e, t in observed if torch.equal(episodes["next", "canvas"][e, t], row["canvas"])
+                   and int(episodes["next", "step_count"][e, t]) == int(row["step_count"])]
+        assert matches, "every pooled state is an observed post-inking state"
+
+    # Restart every env from the state after move 4 of an inking episode; compare with the original from there.
+    e, t = min(observed, key=lambda et: abs(et[1] - 4))
+    state = episodes["next"][e, t].select(*RESTART_KEYS)
+    fresh = SketchEnv(references, 2, pixel_strokes=12, total_strokes=12, seed=5)
+    fresh.restarts = lambda reset: (torch.tensor([False, True]), state.unsqueeze(0))
+    start = fresh.reset()
+    for key in ("canvas", "pen", "pen_down", "step_count", "similarity", "action_mask", "reference_id"):
+        assert torch.equal(start[key][1], episodes["next", key][e, t]), key
+    replay = episodes["action"][e, t + 1:]
+    for step, action in enumerate(replay):
+        out = fresh.step(start.set("action", torch.stack([action, action])))["next"]
+        assert torch.equal(out["canvas"][1], episodes["next", "canvas"][e, t + 1 + step])
+        assert torch.isclose(out["reward"][1], episodes["next", "reward"][e, t + 1 + step]).all()
+        start = out
+    assert bool(out["done"][1]) and int(out["step_count"][1]) == 12, "the restarted episode ends on the original's step"
+    with pytest.raises(ValueError, match=r"step counts must lie in \[0, 12\), got \[12, 12\]"):
+        fresh.restore(torch.tensor([True, False]), episodes["next"][e, -1:].select(*RESTART_KEYS))
 
 
 def test_finished_episodes_carry_their_discounted_return(sketches):

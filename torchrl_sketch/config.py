@@ -273,6 +273,13 @@ class GuideConfig:
 
 
 @dataclass
+class RestartConfig:
+    share: float = MISSING
+    per_episode: int = MISSING
+    capacity: int = MISSING
+
+
+@dataclass
 class DQNEvalConfig:
     interval: int = MISSING
     sketches_per_category: int = MISSING
@@ -302,6 +309,7 @@ class DQNConfig:
     self_imitation: SelfImitationConfig = MISSING
     munchausen: MunchausenConfig = MISSING
     guide: GuideConfig = MISSING
+    restart: RestartConfig = MISSING
     checkpoint_interval: int = MISSING
     eval: DQNEvalConfig = MISSING
 
@@ -519,7 +527,7 @@ POSITIVE = (
     "env.slow_threshold", "dqn.total_strokes", "dqn.max_total_strokes", "dqn.buffer_size", "dqn.batch_size",
     "dqn.target_update", "dqn.updates_per_batch", "dqn.checkpoint_interval", "dqn.n_steps", "dqn.eval.interval",
     "dqn.eval.sketches_per_category", "dqn.demonstrations.episodes", "optim.lr", "dqn.state_value.hidden", "dqn.state_value.lr",
-    "dqn.state_value.fit_lr", "dqn.munchausen.tau",
+    "dqn.state_value.fit_lr", "dqn.munchausen.tau", "dqn.restart.per_episode", "dqn.restart.capacity",
     "pretrain.epochs", "pretrain.batch_size", "pretrain.lr", "pretrain.lr_end", "pretrain.max_strokes", "pretrain.total_strokes",
     "pretrain.references_per_refresh", "pretrain.refresh_every", "pretrain.log_interval",
     "pretrain.checkpoint_interval", "pretrain.eval.interval", "pretrain.eval.heldout_references",
@@ -546,7 +554,7 @@ NON_NEGATIVE = (
 )
 PROBABILITIES = (
     "data.test_fraction", "data.val_fraction", "dqn.gamma", "dqn.epsilon", "dqn.demonstrations.share", "dqn.prioritized.beta",
-    "dqn.prioritized.beta_end", "dqn.self_imitation.share", "dqn.munchausen.alpha", "classifier.test_fraction", "classifier.model.dropout",
+    "dqn.prioritized.beta_end", "dqn.self_imitation.share", "dqn.munchausen.alpha", "dqn.restart.share", "classifier.test_fraction", "classifier.model.dropout",
     "classifier.augment.truncate_prob", "classifier.augment.stroke_prefix_prob", "classifier.augment.empty_prob",
     "classifier.augment.stroke_dropout",
     "classifier.eval.prefix_fraction", "pretrain.style.lift_probability", "pretrain.style.turn_probability",
@@ -595,6 +603,17 @@ def validate(cfg: DictConfig) -> DictConfig:
     if guided and workers:
         errors.append(f"dqn.guide with collector.num_workers={workers}: the training loop lowers the guide's horizon "
                       "on the policy it holds, which worker processes only copy, so expected collector.num_workers=0")
+    restart = OmegaConf.select(cfg, "dqn.restart.share")
+    if restart:
+        if workers:
+            errors.append(f"dqn.restart.share={restart} with collector.num_workers={workers}: the failed states are "
+                          "pooled by the training loop's own env, so expected collector.num_workers=0")
+        for key, why in (("dqn.self_imitation.share", "self-imitation needs episodes that start and end together"),
+                         ("dqn.guide.horizon", "the guide draws its switch as an episode starts from a blank canvas"),
+                         ("dqn.guide.horizon_end", "the guide draws its switch as an episode starts from a blank canvas")):
+            if OmegaConf.select(cfg, key):
+                errors.append(f"dqn.restart.share={restart} with {key}={OmegaConf.select(cfg, key)}: {why}, "
+                              f"so expected {key}=0 or dqn.restart.share=0")
     clip = OmegaConf.select(cfg, "dqn.munchausen.clip")
     if clip is not None and clip > 0:
         errors.append(f"dqn.munchausen.clip={clip}: it is the lower clip of tau * log pi <= 0, so expected a number <= 0")

@@ -57,3 +57,7 @@ munchausen:                 # Munchausen-DQN (Vieillard et al. 2020), beyond the
 guide:                      # jump-start RL (Uchendu et al. 2023, random switching), beyond the paper: the expert makes
   horizon: 0                # the first h moves of each training episode, the agent the rest, h uniform in 0..H as the
   horizon_end: 0            # episode starts; H linear from horizon to horizon_end over max_total_strokes (0, 0: off)
+restart:                    # resets into the agent's own failures, beyond the paper: a training episode starts with
+  share: 0.0                # this probability (0: off) from a state of a recent agent episode that ended with ink
+  per_episode: 8            # left, canvas, pen and step count as they were; that many states kept of each failed
+  capacity: 2000            # episode (uniform over those right after an inking move), the latest capacity in all

@@ -12,6 +12,7 @@ from torchrl.envs import EnvBase
 from torchrl_sketch import canvas
 
 Theta = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+Restarts = Callable[[torch.Tensor], "tuple[torch.Tensor, TensorDictBase] | None"]
 
 REFERENCE_KEYS = ("reference", "start", "category")
 
@@ -29,6 +30,8 @@ class SketchEnv(EnvBase):
     from ``references`` with the environment's own ``torch.Generator`` (on its device), so
     :meth:`set_seed` makes episodes reproducible. A reset tensordict carrying
     ``"reference_index"`` int64 ``[B]`` picks the references instead (evaluation on a fixed list).
+    With :attr:`restarts` set, some reset environments start from a stored mid-episode state instead
+    (:meth:`restore`; Double-DQN's ``dqn.restart``).
 
     **Success Conditions:** none; the episode ends (``terminated``) after ``total_strokes`` steps.
     ``similarity = 1 - sum((C-R)^2) / sum(R^2)`` reaches 1 for a pixel-perfect copy.
@@ -123,6 +126,8 @@ class SketchEnv(EnvBase):
         self._generator = torch.Generator(device=device)
         self.set_seed(int(torch.empty((), dtype=torch.int64).random_()) if seed is None else seed)
         self._allocate_state()
+        self.restarts: Restarts | None = None
+        """Called at every reset with the reset mask ``[B]``: None, or ``(where [B] bool, states)`` to :meth:`restore`."""
 
     @property
     def visited(self) -> torch.Tensor:
@@ -267,8 +272,42 @@ class SketchEnv(EnvBase):
         state.error = torch.where(column, self._reference_bits[index].unsqueeze(1), state.error)
         state.visited = self._with_pen(state.visited.mul_(~column), state.pen)
         state.carried = {key: references[key][index] for key in self.carry_keys}
+        restart = self.restarts(mask) if self.restarts is not None else None
+        if restart is not None:
+            self.restore(*restart)
         false = torch.zeros(num_envs, 1, dtype=torch.bool, device=self.device)
         return self._observation({"done": false, "terminated": false.clone(), "truncated": false.clone()})
+
+    def restore(self, where: torch.Tensor, states: TensorDictBase) -> None:
+        """Put the environments ``where`` (bool ``[B]``) into ``states``, one row per True, in order.
+
+        ``states`` holds observations of this env's kind (``"reference_id"``, ``"canvas"``, ``"pen"``,
+        ``"pen_down"``, ``"step_count"``) taken right after a move that inked a new pixel: the revisit
+        mask then holds the pen's position alone, so the restored state is the one observed, exactly.
+        The squared error, the ink and the carried keys follow from the reference and the canvas.
+        """
+        state, references = self._state, self.references
+        where = where.to(self.device)
+        rows = where.nonzero().squeeze(1)
+        states = states.to(self.device)
+        if len(states) != len(rows):
+            raise ValueError(f"restore got {len(states)} states for {len(rows)} environments")
+        steps = states["step_count"].reshape(-1)
+        if len(steps) and (int(steps.min()) < 0 or int(steps.max()) >= self.total_strokes):
+            raise ValueError(f"restored step counts must lie in [0, {self.total_strokes}), got "
+                             f"[{int(steps.min())}, {int(steps.max())}]")
+        index = state.reference_index.index_copy(0, rows, states["reference_id"].reshape(-1).to(torch.int64))
+        state.reference_index = index
+        state.reference = references["reference"][index]
+        state.canvas = state.canvas.index_copy(0, rows, states["canvas"])
+        state.pen = state.pen.index_copy(0, rows, states["pen"])
+        state.pen_down = state.pen_down.index_copy(0, rows, states["pen_down"])
+        state.step_count = state.step_count.index_copy(0, rows, states["step_count"])
+        state.category = references["category"][index].unsqueeze(1)
+        state.ink = self._reference_ink[index].unsqueeze(1)
+        state.error = _popcount(state.canvas ^ state.reference).unsqueeze(1)
+        state.visited = self._with_pen(state.visited.mul_(~where.unsqueeze(1)), state.pen)
+        state.carried = {key: references[key][index] for key in self.carry_keys}
 
     # ------------------------------------------------------------------------------------- step
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:

@@ -24,8 +24,9 @@ the per-state part of it (``state_value``), and prioritized replay of the agent'
 (``prioritized``), and self-imitation on the agent's own finished episodes, a share of every batch
 drawn from them with the return that followed each transition as a lower bound on its Q-value
 (Oh et al., 2018; Tang, 2020; ``self_imitation``), Munchausen-DQN's scaled log-policy bonus and
-soft bootstrap (Vieillard et al., 2020; ``munchausen``), and jump-start episodes whose first moves
-are the expert's (Uchendu et al., 2023; ``guide``).
+soft bootstrap (Vieillard et al., 2020; ``munchausen``), jump-start episodes whose first moves
+are the expert's (Uchendu et al., 2023; ``guide``), and episodes restarted from states of the agent's
+own failed episodes (``restart``).
 
 Checkpoints are atomic and carry everything needed to resume with the same step count; every
 ``eval.interval`` strokes the greedy agent redraws the validation sketches (``eval/similarity``),
@@ -50,7 +51,9 @@ from torchrl.modules import EGreedyModule
 from torchrl.objectives import DQNLoss, HardUpdate
 
 from torchrl_sketch.config import to_container
+from torchrl_sketch import canvas
 from torchrl_sketch.envs import SketchEnv
+from torchrl_sketch.envs.episode_metrics import unfinished
 from torchrl_sketch.models import agent_state, load_classifier_reward
 from torchrl_sketch.models.qnet import OBSERVATION_KEYS, qvalue_actor_of
 from torchrl_sketch.runs import load_checkpoint, save_checkpoint
@@ -272,6 +275,73 @@ class GuidedStart(TensorDictModuleBase):
         return tensordict
 
 
+RESTART_KEYS = ("reference_id", "canvas", "pen", "pen_down", "step_count")
+"""What :meth:`SketchEnv.restore` needs of an observed state."""
+
+
+class FailedStates:
+    """Resets into the states where the agent's own episodes failed (reverse-curriculum restarts,
+    as in Florensa et al. 2017 and Salimans and Chen 2018, from the agent's failures instead of a demonstration).
+
+    As the collector's batches come in (:meth:`add`), each environment keeps ``per_episode`` states of
+    its current episode drawn uniformly (reservoir sampling) from those right after a move that inked
+    a new pixel (so :meth:`SketchEnv.restore` rebuilds them exactly), and when the episode ends with
+    reference ink left (:func:`~torchrl_sketch.envs.episode_metrics.unfinished`) they join a pool of the
+    latest ``capacity`` such states, a TorchRL replay buffer. Set as the env's
+    :attr:`~SketchEnv.restarts`, the pool makes each reset start with probability ``share`` from one of
+    them, the canvas, the pen and the step count as they were, so the remaining moves are those the
+    agent had left there; restarted episodes that fail feed the pool in turn.
+    """
+
+    def __init__(self, share: float, per_episode: int, capacity: int, num_envs: int, canvas_size: int,
+                 generator: torch.Generator) -> None:
+        self.share, self.per_episode, self.canvas_size, self.generator = float(share), int(per_episode), canvas_size, generator
+        self.pool = ReplayBuffer(storage=LazyTensorStorage(int(capacity)))
+        self.kept: TensorDict | None = None  # [num_envs, per_episode] states of the episodes under way
+        self.seen = torch.zeros(num_envs, dtype=torch.int64)  # candidate states met in each episode so far
+        self.restarted = 0
+
+    def add(self, data: TensorDictBase) -> None:
+        """Take a collector batch ``[B, T]``: sample its candidate states, pool those of failed episodes."""
+        data = data.cpu()
+        after = data["next"]
+        inked = (after["canvas"] != data["canvas"]).any(-1)
+        done = after["done"].squeeze(-1)
+        if self.kept is None:
+            self.kept = torch.stack([after[:, 0].select(*RESTART_KEYS)] * self.per_episode, dim=1)
+        envs = torch.arange(len(self.seen))
+        for t in range(data.shape[1]):
+            candidate = inked[:, t] & ~done[:, t]  # a restart needs moves left
+            self.seen += candidate
+            # Algorithm R: the n-th candidate fills slot n - 1 while slots are free, else replaces slot j < k
+            # with j uniform in [0, n).
+            drawn = (torch.rand(len(envs), generator=self.generator) * self.seen).long()
+            slot = torch.where(self.seen <= self.per_episode, self.seen - 1, drawn)
+            take = candidate & (slot < self.per_episode)
+            if take.any():
+                self.kept[envs[take], slot[take]] = after[:, t][take].select(*RESTART_KEYS)
+            if done[:, t].any():
+                ended = done[:, t]
+                final = after[:, t][ended]
+                failed = unfinished(canvas.unpack_canvas(final["canvas"], self.canvas_size),
+                                    canvas.unpack_canvas(final["reference"], self.canvas_size))
+                kept, counts = self.kept[ended][failed], self.seen[ended][failed].clamp(max=self.per_episode)
+                slots = torch.arange(self.per_episode).expand(len(kept), -1) < counts.unsqueeze(1)
+                if slots.any():
+                    self.pool.extend(kept[slots])
+                self.seen[ended] = 0
+
+    def __call__(self, reset: torch.Tensor) -> tuple[torch.Tensor, TensorDict] | None:
+        """The env's reset hook: which of the resetting environments (bool ``[B]``) restart, and from what."""
+        if len(self.pool) == 0:
+            return None
+        where = reset.cpu() & (torch.rand(len(reset), generator=self.generator) < self.share)
+        if not where.any():
+            return None
+        self.restarted += int(where.sum())
+        return where, self.pool.sample(int(where.sum()))
+
+
 def guide_horizon(cfg: DictConfig, frames: int) -> int:
     """The guide's largest horizon after ``frames`` strokes: linear from ``horizon`` to ``horizon_end``."""
     return round(annealed(cfg, cfg.dqn.guide.horizon, cfg.dqn.guide.horizon_end, frames))
@@ -351,6 +421,11 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
     generator = torch.Generator().manual_seed(int(cfg.seed))
     guide = GuidedStart(expert, guide_horizon(cfg, 0), generator) if uses_guide(cfg) else None
     policy = TensorDictSequential(actor, exploration, *([guide] if guide is not None else []))
+    failed_states = None
+    if dqn.restart.share > 0:
+        failed_states = FailedStates(dqn.restart.share, dqn.restart.per_episode, dqn.restart.capacity, env.batch_size[0],
+                                     env.canvas_size, generator)
+        env.restarts = failed_states
 
     # ---- loss, target network (synced every target_update strokes) and optimiser
     loss_module = make_loss(cfg, value_actor, env.action_spec)
@@ -390,6 +465,8 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
         load_replay_state(buffer, state["buffer"])
         if own_buffer is not None and "self_imitation_buffer" in state:  # absent: switched on at this resume
             own_buffer.load_state_dict(state["self_imitation_buffer"])
+        if failed_states is not None and "restart_pool" in state:  # absent: switched on at this resume
+            failed_states.pool.load_state_dict(state["restart_pool"])
         frames, updates, syncs, history = state["frames"], state["updates"], state["syncs"], state["history"]
         best = state["best_similarity"]
         torch.set_rng_state(state["rng"])
@@ -431,6 +508,7 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
             **agent_state(actor), "loss": loss_module.state_dict(), "optimizer": optimizer.state_dict(),
             "buffer": replay_state(buffer), "frames": frames, "updates": updates, "syncs": syncs, "history": history,
             **({"self_imitation_buffer": own_buffer.state_dict()} if own_buffer is not None else {}),
+            **({"restart_pool": failed_states.pool.state_dict()} if failed_states is not None else {}),
             "best_similarity": best, "rng": torch.get_rng_state(), "generator": generator.get_state(),
             "categories": categories, "config": to_container(cfg),
         })
@@ -466,6 +544,8 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
         buffer.extend(data)
         if finished_episodes is not None and (finished := finished_episodes.add(data)) is not None:
             own_buffer.extend(finished)
+        if failed_states is not None:
+            failed_states.add(data)
         frames += data.numel()
         progress.update(data.numel())
         if guide is not None:
@@ -512,6 +592,9 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
                 metrics["train/agent_margin_weight"] = agent_margin_weight(cfg, frames)
             if guide is not None:
                 metrics["train/guide_horizon"] = guide.horizon
+            if failed_states is not None:
+                metrics["train/restart_pool"] = len(failed_states.pool)
+                metrics["train/restarts"] = failed_states.restarted
             for key in losses[0].keys() if losses else ():
                 metrics[f"train/{key}"] = torch.stack([loss[key] for loss in losses]).mean().item()
             if episode_end.any():
