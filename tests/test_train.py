@@ -15,6 +15,7 @@ import pytest
 import torch
 from torchrl_sketch.config import compose_config
 from tensordict import TensorDict
+from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.objectives import DQNLoss
 
 from torchrl_sketch import canvas
@@ -213,6 +214,30 @@ def test_smoke_pipeline_with_dagger_and_every_dqfd_switch(tmp_path):
     assert best["history"][-1]["eval/similarity"] == max(scores), "the best validation agent is kept"
     assert f"agent checkpoint: {tmp_path / 'checkpoints' / 'dqn_best.pt'}" in output
     assert (tmp_path / "learning_curve.png").stat().st_size > 10_000
+
+
+@pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
+def test_restarts_from_failed_episodes_train_and_resume_with_their_pool(tmp_path):
+    """``dqn.restart``: the smoke agent's unfinished episodes fill the pool, resets start from it, and a
+    resumed run carries the pool and the restart count on."""
+    overrides = ("dqn.restart.share=0.5", "dqn.restart.per_episode=2", "stages.evaluate=false")
+    process = run_train(tmp_path, *overrides)
+    output, _ = process.communicate(timeout=600)
+    assert process.returncode == 0, output
+    first = load_checkpoint(tmp_path / "checkpoints" / "dqn_last.pt")
+    pool = ReplayBuffer(storage=LazyTensorStorage(2000))
+    pool.load_state_dict(first["restart_pool"])
+    assert len(pool) > 0 and first["restarts"] > 0
+    assert int(pool[:]["step_count"].max()) < 16, "a restart has moves left"
+    restarts = (tmp_path / "logs" / "dqn" / "scalars" / "train" / "restarts.csv").read_text().split()
+    assert float(restarts[-1].split(",")[1]) == first["restarts"]
+
+    resumed = run_train(tmp_path, *overrides, "dqn.max_total_strokes=384", "resume=true")
+    output, _ = resumed.communicate(timeout=600)
+    assert resumed.returncode == 0, output
+    assert "resumed" in output
+    final = load_checkpoint(tmp_path / "checkpoints" / "dqn_last.pt")
+    assert final["frames"] == 384 and final["restarts"] > first["restarts"]
 
 
 @pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data

@@ -280,8 +280,10 @@ RESTART_KEYS = ("reference_id", "canvas", "pen", "pen_down", "step_count")
 
 
 class FailedStates:
-    """Resets into the states where the agent's own episodes failed (reverse-curriculum restarts,
-    as in Florensa et al. 2017 and Salimans and Chen 2018, from the agent's failures instead of a demonstration).
+    """Resets into the states where the agent's own episodes failed: the agent returns to a state of one
+    of its unfinished drawings and tries again from there (as Go-Explore returns to a state before it
+    explores, Ecoffet et al. 2021; the reverse curricula of Florensa et al. 2017 and Salimans and Chen
+    2018 reset along a demonstration instead).
 
     As the collector's batches come in (:meth:`add`), each environment keeps ``per_episode`` states of
     its current episode drawn uniformly (reservoir sampling) from those right after a move that inked
@@ -467,6 +469,7 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
             own_buffer.load_state_dict(state["self_imitation_buffer"])
         if failed_states is not None and "restart_pool" in state:  # absent: switched on at this resume
             failed_states.pool.load_state_dict(state["restart_pool"])
+            failed_states.restarted = state["restarts"]
         frames, updates, syncs, history = state["frames"], state["updates"], state["syncs"], state["history"]
         best = state["best_similarity"]
         torch.set_rng_state(state["rng"])
@@ -508,7 +511,8 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
             **agent_state(actor), "loss": loss_module.state_dict(), "optimizer": optimizer.state_dict(),
             "buffer": replay_state(buffer), "frames": frames, "updates": updates, "syncs": syncs, "history": history,
             **({"self_imitation_buffer": own_buffer.state_dict()} if own_buffer is not None else {}),
-            **({"restart_pool": failed_states.pool.state_dict()} if failed_states is not None else {}),
+            **({"restart_pool": failed_states.pool.state_dict(), "restarts": failed_states.restarted}
+               if failed_states is not None else {}),
             "best_similarity": best, "rng": torch.get_rng_state(), "generator": generator.get_state(),
             "categories": categories, "config": to_container(cfg),
         })
