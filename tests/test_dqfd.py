@@ -300,7 +300,7 @@ def test_the_guide_makes_the_first_moves_of_each_episode_then_hands_over(sketche
 def test_restarts_resume_the_agents_failed_episodes_exactly_where_they_were(sketches):
     """``FailedStates`` pools states of episodes that end with ink left, only those right after an inking
     move, ``per_episode`` of each; a reset restarted from one of them continues as the original did."""
-    references, expert = sketches
+    references, _ = sketches
     env = SketchEnv(references, 9, pixel_strokes=12, total_strokes=12, seed=0)
     random_moves = TensorDictModule(
         lambda mask: torch.multinomial(mask.float(), 1, generator=torch.Generator().manual_seed(1)).squeeze(-1),
