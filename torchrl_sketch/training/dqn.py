@@ -50,8 +50,8 @@ from torchrl.envs.transforms import MultiStepTransform
 from torchrl.modules import EGreedyModule
 from torchrl.objectives import DQNLoss, HardUpdate
 
-from torchrl_sketch.config import to_container
 from torchrl_sketch import canvas
+from torchrl_sketch.config import to_container
 from torchrl_sketch.envs import SketchEnv
 from torchrl_sketch.envs.episode_metrics import unfinished
 from torchrl_sketch.models import agent_state, load_classifier_reward
