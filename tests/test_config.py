@@ -97,6 +97,8 @@ def test_restarts_need_the_loops_own_env_and_episodes_that_may_start_anywhere():
         compose_config("train", ["dqn.restart.share=0.5", "dqn.self_imitation.share=0.2"])
     with pytest.raises(ConfigError, match=r"dqn.restart.share=0.5 with dqn.guide.horizon=20: "):
         compose_config("train", ["dqn.restart.share=0.5", "dqn.guide.horizon=20"])
+    with pytest.raises(ConfigError, match=r"dqn.restart.share=1.0: no episode would start from a blank canvas"):
+        compose_config("train", ["dqn.restart.share=1"])
     with pytest.raises(ConfigError, match=r"dqn.restart.share=1.5: expected a number in \[0, 1\]"):
         compose_config("train", ["dqn.restart.share=1.5"])
     with pytest.raises(ConfigError, match=r"dqn.restart.per_episode=0: expected a number > 0"):

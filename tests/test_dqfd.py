@@ -302,20 +302,28 @@ def test_restarts_resume_the_agents_failed_episodes_exactly_where_they_were(sket
     move, ``per_episode`` of each; a reset restarted from one of them continues as the original did."""
     references, _ = sketches
     env = SketchEnv(references, 9, pixel_strokes=12, total_strokes=12, seed=0)
-    random_moves = TensorDictModule(
-        lambda mask: torch.multinomial(mask.float(), 1, generator=torch.Generator().manual_seed(1)).squeeze(-1),
-        in_keys=["action_mask"], out_keys=["action"])
+    moves = torch.Generator().manual_seed(1)
+    random_moves = TensorDictModule(lambda mask: torch.multinomial(mask.float(), 1, generator=moves).squeeze(-1),
+                                    in_keys=["action_mask"], out_keys=["action"])
     with torch.no_grad():
         episodes = env.rollout(12, random_moves, break_when_any_done=False)  # 12 random moves draw too little
-    failed_states = FailedStates(share=1.0, per_episode=3, capacity=100, num_envs=9, canvas_size=env.canvas_size,
+    # Env 0's drawing as finished: its last canvas is its reference, so none of its states may be pooled.
+    episodes["next", "canvas"][0, -1] = episodes["next", "reference"][0, -1]
+    failed_states = FailedStates(share=0.5, per_episode=3, capacity=100, num_envs=9, canvas_size=env.canvas_size,
                                  generator=torch.Generator().manual_seed(0))
     failed_states.add(episodes[:, :5])  # batches cut mid-episode, as the collector's
     assert len(failed_states.pool) == 0, "nothing pooled before an episode ends"
     failed_states.add(episodes[:, 5:])
     inked = (episodes["next", "canvas"] != episodes["canvas"]).any(-1) & ~episodes["next", "done"].squeeze(-1)
-    assert len(failed_states.pool) == int(inked.sum(1).clamp(max=3).sum()) > 0
+    assert inked[0].any() and len(failed_states.pool) == int(inked[1:].sum(1).clamp(max=3).sum()) > 0
+    # The reset hook: about `share` of the resetting envs restart, never one that is not resetting.
+    resetting = torch.arange(9) % 3 != 0
+    drawn = [failed_states(resetting) for _ in range(200)]
+    restarted = torch.stack([where for where, _ in filter(None, drawn)])
+    assert not restarted[:, ~resetting].any() and 0.4 < restarted.float().sum() / (200 * 6) < 0.6
+    assert all(len(states) == int(where.sum()) for where, states in filter(None, drawn))
     pooled = failed_states.pool[:]
-    observed = {(int(e), int(t)) for e, t in inked.nonzero()}
+    observed = {(int(e), int(t)) for e, t in inked.nonzero() if e > 0}
     for row in pooled:
         matches = [(e, t) for e, t in observed if torch.equal(episodes["next", "canvas"][e, t], row["canvas"])
                    and int(episodes["next", "step_count"][e, t]) == int(row["step_count"])]
@@ -336,8 +344,11 @@ def test_restarts_resume_the_agents_failed_episodes_exactly_where_they_were(sket
         assert torch.isclose(out["reward"][1], episodes["next", "reward"][e, t + 1 + step]).all()
         start = out
     assert bool(out["done"][1]) and int(out["step_count"][1]) == 12, "the restarted episode ends on the original's step"
-    with pytest.raises(ValueError, match=r"step counts must lie in \[0, 12\), got \[12, 12\]"):
+    with pytest.raises(ValueError, match=r"restored step_count values must lie in \[0, 12\), got \[12, 12\]"):
         fresh.restore(torch.tensor([True, False]), episodes["next"][e, -1:].select(*RESTART_KEYS))
+    chosen = fresh.reset(TensorDict(reference_index=torch.tensor([3, 4]), batch_size=[2]))
+    assert chosen["step_count"].eq(0).all() and chosen["reference_id"].flatten().tolist() == [3, 4], \
+        "references chosen by the caller are drawn from blank, not restarted"
 
 
 def test_finished_episodes_carry_their_discounted_return(sketches):

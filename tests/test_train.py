@@ -15,7 +15,6 @@ import pytest
 import torch
 from torchrl_sketch.config import compose_config
 from tensordict import TensorDict
-from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.objectives import DQNLoss
 
 from torchrl_sketch import canvas
@@ -225,19 +224,22 @@ def test_restarts_from_failed_episodes_train_and_resume_with_their_pool(tmp_path
     output, _ = process.communicate(timeout=600)
     assert process.returncode == 0, output
     first = load_checkpoint(tmp_path / "checkpoints" / "dqn_last.pt")
-    pool = ReplayBuffer(storage=LazyTensorStorage(2000))
-    pool.load_state_dict(first["restart_pool"])
-    assert len(pool) > 0 and first["restarts"] > 0
-    assert int(pool[:]["step_count"].max()) < 16, "a restart has moves left"
-    restarts = (tmp_path / "logs" / "dqn" / "scalars" / "train" / "restarts.csv").read_text().split()
-    assert float(restarts[-1].split(",")[1]) == first["restarts"]
+    pooled = first["restart_pool"]
+    assert len(pooled["states"]["step_count"]) > 0 and pooled["restarts"] > 0
+    assert int(pooled["states"]["step_count"].max()) < 16, "a restart has moves left"
+    restarts_csv = tmp_path / "logs" / "dqn" / "scalars" / "train" / "restarts.csv"
+    assert float(restarts_csv.read_text().split()[-1].split(",")[1]) == pooled["restarts"]
 
     resumed = run_train(tmp_path, *overrides, "dqn.max_total_strokes=384", "resume=true")
     output, _ = resumed.communicate(timeout=600)
     assert resumed.returncode == 0, output
     assert "resumed" in output
     final = load_checkpoint(tmp_path / "checkpoints" / "dqn_last.pt")
-    assert final["frames"] == 384 and final["restarts"] > first["restarts"]
+    assert final["frames"] == 384
+    states, before = final["restart_pool"]["states"], len(pooled["states"]["step_count"])
+    assert all(torch.equal(states[key][:before], pooled["states"][key]) for key in states), "the pool goes on"
+    counts = [float(row.split(",")[1]) for row in restarts_csv.read_text().split()]
+    assert counts == sorted(counts) and counts[-1] == final["restart_pool"]["restarts"] > pooled["restarts"]
 
 
 @pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data

@@ -603,16 +603,19 @@ def validate(cfg: DictConfig) -> DictConfig:
     if guided and workers:
         errors.append(f"dqn.guide with collector.num_workers={workers}: the training loop lowers the guide's horizon "
                       "on the policy it holds, which worker processes only copy, so expected collector.num_workers=0")
-    restart = OmegaConf.select(cfg, "dqn.restart.share")
-    if restart:
+    restart_share = OmegaConf.select(cfg, "dqn.restart.share")
+    if restart_share == 1:
+        errors.append("dqn.restart.share=1.0: no episode would start from a blank canvas once the pool holds a state, "
+                      "so expected a share below 1")
+    if restart_share:
         if workers:
-            errors.append(f"dqn.restart.share={restart} with collector.num_workers={workers}: the failed states are "
-                          "pooled by the training loop's own env, so expected collector.num_workers=0")
+            errors.append(f"dqn.restart.share={restart_share} with collector.num_workers={workers}: the failed states "
+                          "are pooled by the training loop's own env, so expected collector.num_workers=0")
+        blank_start = "the guide draws its switch as an episode starts from a blank canvas"
         for key, why in (("dqn.self_imitation.share", "self-imitation needs episodes that start and end together"),
-                         ("dqn.guide.horizon", "the guide draws its switch as an episode starts from a blank canvas"),
-                         ("dqn.guide.horizon_end", "the guide draws its switch as an episode starts from a blank canvas")):
+                         ("dqn.guide.horizon", blank_start), ("dqn.guide.horizon_end", blank_start)):
             if OmegaConf.select(cfg, key):
-                errors.append(f"dqn.restart.share={restart} with {key}={OmegaConf.select(cfg, key)}: {why}, "
+                errors.append(f"dqn.restart.share={restart_share} with {key}={OmegaConf.select(cfg, key)}: {why}, "
                               f"so expected {key}=0 or dqn.restart.share=0")
     clip = OmegaConf.select(cfg, "dqn.munchausen.clip")
     if clip is not None and clip > 0:

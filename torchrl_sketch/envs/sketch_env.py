@@ -30,8 +30,8 @@ class SketchEnv(EnvBase):
     from ``references`` with the environment's own ``torch.Generator`` (on its device), so
     :meth:`set_seed` makes episodes reproducible. A reset tensordict carrying
     ``"reference_index"`` int64 ``[B]`` picks the references instead (evaluation on a fixed list).
-    With :attr:`restarts` set, some reset environments start from a stored mid-episode state instead
-    (:meth:`restore`; Double-DQN's ``dqn.restart``).
+    Otherwise, with :attr:`restarts` set, some reset environments start from a stored mid-episode
+    state instead (:meth:`restore`; Double-DQN's ``dqn.restart``).
 
     **Success Conditions:** none; the episode ends (``terminated``) after ``total_strokes`` steps.
     ``similarity = 1 - sum((C-R)^2) / sum(R^2)`` reaches 1 for a pixel-perfect copy.
@@ -272,9 +272,13 @@ class SketchEnv(EnvBase):
         state.error = torch.where(column, self._reference_bits[index].unsqueeze(1), state.error)
         state.visited = self._with_pen(state.visited.mul_(~column), state.pen)
         state.carried = {key: references[key][index] for key in self.carry_keys}
-        restart = self.restarts(mask) if self.restarts is not None else None
+        restart = self.restarts(mask) if self.restarts is not None and chosen is None else None
         if restart is not None:
-            self.restore(*restart)
+            where, states = restart
+            if bool((where.to(self.device) & ~mask).any()):
+                raise ValueError("restarts may only restore environments that are being reset, but got "
+                                 f"{where.nonzero().flatten().tolist()} for resets {mask.nonzero().flatten().tolist()}")
+            self.restore(where, states)
         false = torch.zeros(num_envs, 1, dtype=torch.bool, device=self.device)
         return self._observation({"done": false, "terminated": false.clone(), "truncated": false.clone()})
 
@@ -292,10 +296,13 @@ class SketchEnv(EnvBase):
         states = states.to(self.device)
         if len(states) != len(rows):
             raise ValueError(f"restore got {len(states)} states for {len(rows)} environments")
-        steps = states["step_count"].reshape(-1)
-        if len(steps) and (int(steps.min()) < 0 or int(steps.max()) >= self.total_strokes):
-            raise ValueError(f"restored step counts must lie in [0, {self.total_strokes}), got "
-                             f"[{int(steps.min())}, {int(steps.max())}]")
+        if len(rows):
+            for key, high in (("step_count", self.total_strokes), ("reference_id", len(references)),
+                              ("pen", self.canvas_size)):
+                value = states[key]
+                if int(value.min()) < 0 or int(value.max()) >= high:
+                    raise ValueError(f"restored {key} values must lie in [0, {high}), got "
+                                     f"[{int(value.min())}, {int(value.max())}]")
         index = state.reference_index.index_copy(0, rows, states["reference_id"].reshape(-1).to(torch.int64))
         state.reference_index = index
         state.reference = references["reference"][index]

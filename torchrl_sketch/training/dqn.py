@@ -305,12 +305,12 @@ class FailedStates:
 
     def add(self, data: TensorDictBase) -> None:
         """Take a collector batch ``[B, T]``: sample its candidate states, pool those of failed episodes."""
-        data = data.cpu()
-        after = data["next"]
-        inked = (after["canvas"] != data["canvas"]).any(-1)
+        after = data["next"].select(*RESTART_KEYS, "reference", "done").cpu()
+        inked = (after["canvas"] != data["canvas"].cpu()).any(-1)
         done = after["done"].squeeze(-1)
         if self.kept is None:
-            self.kept = torch.stack([after[:, 0].select(*RESTART_KEYS)] * self.per_episode, dim=1)
+            first = after[:, 0].select(*RESTART_KEYS)
+            self.kept = first.unsqueeze(1).expand(len(first), self.per_episode).clone().zero_()
         envs = torch.arange(len(self.seen))
         for t in range(data.shape[1]):
             candidate = inked[:, t] & ~done[:, t]  # a restart needs moves left
@@ -321,7 +321,7 @@ class FailedStates:
             slot = torch.where(self.seen <= self.per_episode, self.seen - 1, drawn)
             take = candidate & (slot < self.per_episode)
             if take.any():
-                self.kept[envs[take], slot[take]] = after[:, t][take].select(*RESTART_KEYS)
+                self.kept[envs[take], slot[take]] = after[:, t].select(*RESTART_KEYS)[take]
             if done[:, t].any():
                 ended = done[:, t]
                 final = after[:, t][ended]
@@ -342,6 +342,17 @@ class FailedStates:
             return None
         self.restarted += int(where.sum())
         return where, self.pool.sample(int(where.sum()))
+
+    def state_dict(self) -> dict:
+        """The pooled states (a plain dict of tensors) and the restart count, for a checkpoint."""
+        return {"states": self.pool[:].to_dict() if len(self.pool) else {}, "restarts": self.restarted}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Inverse of :meth:`state_dict`; a pool resumed at a smaller ``capacity`` keeps the latest states."""
+        if state["states"]:
+            states = TensorDict(state["states"], batch_size=[len(state["states"]["step_count"])])
+            self.pool.extend(states[-self.pool.storage.max_size:])
+        self.restarted = state["restarts"]
 
 
 def guide_horizon(cfg: DictConfig, frames: int) -> int:
@@ -468,8 +479,7 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
         if own_buffer is not None and "self_imitation_buffer" in state:  # absent: switched on at this resume
             own_buffer.load_state_dict(state["self_imitation_buffer"])
         if failed_states is not None and "restart_pool" in state:  # absent: switched on at this resume
-            failed_states.pool.load_state_dict(state["restart_pool"])
-            failed_states.restarted = state["restarts"]
+            failed_states.load_state_dict(state["restart_pool"])
         frames, updates, syncs, history = state["frames"], state["updates"], state["syncs"], state["history"]
         best = state["best_similarity"]
         torch.set_rng_state(state["rng"])
@@ -511,8 +521,7 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
             **agent_state(actor), "loss": loss_module.state_dict(), "optimizer": optimizer.state_dict(),
             "buffer": replay_state(buffer), "frames": frames, "updates": updates, "syncs": syncs, "history": history,
             **({"self_imitation_buffer": own_buffer.state_dict()} if own_buffer is not None else {}),
-            **({"restart_pool": failed_states.pool.state_dict(), "restarts": failed_states.restarted}
-               if failed_states is not None else {}),
+            **({"restart_pool": failed_states.state_dict()} if failed_states is not None else {}),
             "best_similarity": best, "rng": torch.get_rng_state(), "generator": generator.get_state(),
             "categories": categories, "config": to_container(cfg),
         })
