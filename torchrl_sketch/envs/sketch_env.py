@@ -261,17 +261,13 @@ class SketchEnv(EnvBase):
             mask = reset.reshape(num_envs).to(self.device)
         column = mask.unsqueeze(1)
         index = torch.where(mask, drawn, state.reference_index)
-        state.reference_index = index
+        self._follow_references(index)
         state.canvas = torch.where(column, 0, state.canvas)
-        state.reference = references["reference"][index]
         state.pen = torch.where(column, references["start"][index], state.pen)
         state.pen_down = state.pen_down & ~column
         state.step_count = torch.where(column, 0, state.step_count)
-        state.category = references["category"][index].unsqueeze(1)
-        state.ink = self._reference_ink[index].unsqueeze(1)
         state.error = torch.where(column, self._reference_bits[index].unsqueeze(1), state.error)
         state.visited = self._with_pen(state.visited.mul_(~column), state.pen)
-        state.carried = {key: references[key][index] for key in self.carry_keys}
         restart = self.restarts(mask) if self.restarts is not None and chosen is None else None
         if restart is not None:
             where, states = restart
@@ -303,17 +299,23 @@ class SketchEnv(EnvBase):
                 if int(value.min()) < 0 or int(value.max()) >= high:
                     raise ValueError(f"restored {key} values must lie in [0, {high}), got "
                                      f"[{int(value.min())}, {int(value.max())}]")
-        index = state.reference_index.index_copy(0, rows, states["reference_id"].reshape(-1).to(torch.int64))
-        state.reference_index = index
-        state.reference = references["reference"][index]
+        chosen = states["reference_id"].reshape(-1).to(torch.int64)
+        self._follow_references(state.reference_index.index_copy(0, rows, chosen))
         state.canvas = state.canvas.index_copy(0, rows, states["canvas"])
         state.pen = state.pen.index_copy(0, rows, states["pen"])
         state.pen_down = state.pen_down.index_copy(0, rows, states["pen_down"])
         state.step_count = state.step_count.index_copy(0, rows, states["step_count"])
-        state.category = references["category"][index].unsqueeze(1)
-        state.ink = self._reference_ink[index].unsqueeze(1)
         state.error = _popcount(state.canvas ^ state.reference).unsqueeze(1)
         state.visited = self._with_pen(state.visited.mul_(~where.unsqueeze(1)), state.pen)
+
+    def _follow_references(self, index: torch.Tensor) -> None:
+        """Point every environment at its row ``index`` (int64 ``[B]``) of ``references``: the reference
+        canvas, category, ink and carried keys that a reset or a restore then holds."""
+        state, references = self._state, self.references
+        state.reference_index = index
+        state.reference = references["reference"][index]
+        state.category = references["category"][index].unsqueeze(1)
+        state.ink = self._reference_ink[index].unsqueeze(1)
         state.carried = {key: references[key][index] for key in self.carry_keys}
 
     # ------------------------------------------------------------------------------------- step
