@@ -47,6 +47,14 @@ class LossFunction(str, Enum):
     smooth_l1 = "smooth_l1"
 
 
+class TrainedLayers(str, Enum):
+    """Which of the Q-network's layers the Double-DQN stage updates (the rest keep their pre-trained weights)."""
+
+    all = "all"    # every layer (the paper)
+    fc = "fc"      # the fully connected layers; both convolution streams frozen
+    head = "head"  # the last, affine layer alone: a linear Q-function of the pre-trained features
+
+
 class CalibrationSource(str, Enum):
     """Whose Monte-Carlo returns the Q-head is calibrated to before TD learning (training/dqfd.py)."""
 
@@ -299,6 +307,7 @@ class DQNConfig:
     warmup_frames: int = MISSING
     loss_function: LossFunction = MISSING
     td_weight: float = MISSING
+    trained_layers: TrainedLayers = MISSING
     updates_per_batch: int = MISSING
     n_steps: int = MISSING
     margin: MarginConfig = MISSING

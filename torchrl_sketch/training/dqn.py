@@ -26,7 +26,8 @@ drawn from them with the return that followed each transition as a lower bound o
 (Oh et al., 2018; Tang, 2020; ``self_imitation``), Munchausen-DQN's scaled log-policy bonus and
 soft bootstrap (Vieillard et al., 2020; ``munchausen``), jump-start episodes whose first moves
 are the expert's (Uchendu et al., 2023; ``guide``), and episodes restarted from states of the agent's
-own failed episodes (``restart``).
+own failed episodes (``restart``), and the choice of layers the stage updates, the rest kept as
+pre-trained (``trained_layers``).
 
 Checkpoints are atomic and carry everything needed to resume with the same step count; every
 ``eval.interval`` strokes the greedy agent redraws the validation sketches (``eval/similarity``),
@@ -51,11 +52,11 @@ from torchrl.modules import EGreedyModule
 from torchrl.objectives import DQNLoss, HardUpdate
 
 from torchrl_sketch import canvas
-from torchrl_sketch.config import to_container
+from torchrl_sketch.config import TrainedLayers, to_container
 from torchrl_sketch.envs import SketchEnv
 from torchrl_sketch.envs.episode_metrics import unfinished
 from torchrl_sketch.models import agent_state, load_classifier_reward
-from torchrl_sketch.models.qnet import OBSERVATION_KEYS, qvalue_actor_of
+from torchrl_sketch.models.qnet import OBSERVATION_KEYS, QNetwork, qvalue_actor_of
 from torchrl_sketch.runs import load_checkpoint, save_checkpoint
 from torchrl_sketch.training.common import (
     evaluation_references,
@@ -199,12 +200,21 @@ def make_loss(cfg: DictConfig, actor, action_spec) -> DQNLoss:
                     if dqn.munchausen.alpha > 0 else None)
 
 
+def freeze_untrained_layers(qnet: QNetwork, trained_layers: TrainedLayers) -> None:
+    """Keep the layers that ``dqn.trained_layers`` leaves out at their pre-trained weights (no gradient, so no
+    Adam step): the supervised stage learnt those features from far more states than the replay buffer holds."""
+    trained = {TrainedLayers.all: qnet, TrainedLayers.fc: qnet.output_network,
+               TrainedLayers.head: qnet.output_network[-1]}[TrainedLayers(trained_layers)]
+    qnet.requires_grad_(False)
+    trained.requires_grad_(True)
+
+
 def make_optimizer(cfg: DictConfig, loss_module: DQNLoss) -> torch.optim.Adam:
     """Adam at ``optim.lr`` on the Q-network, and at ``dqn.state_value.lr`` on ``V`` when it is on."""
     state_value = getattr(loss_module, "state_value", None)
     value_ids = {id(p) for p in state_value.parameters()} if state_value is not None else set()
     frozen_ids = {id(p) for p in loss_module.target_state_value.parameters()} if state_value is not None else set()
-    groups = [{"params": [p for p in loss_module.parameters() if id(p) not in value_ids | frozen_ids]}]
+    groups = [{"params": [p for p in loss_module.parameters() if p.requires_grad and id(p) not in value_ids | frozen_ids]}]
     if state_value is not None:
         groups.append({"params": list(state_value.parameters()), "lr": float(cfg.dqn.state_value.lr)})
     # The fused kernel updates every parameter tensor in one pass (several times faster on CPU).
@@ -423,6 +433,7 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
     # ---- model: the pre-trained Q-network, then epsilon-greedy exploration around it
     avoid_revisits = bool(cfg.model.avoid_revisits)
     network = starting_network(cfg, pretrained, device)
+    freeze_untrained_layers(network.qnet, dqn.trained_layers)
     # Two actors over one network: the agent (its argmax follows "action_mask" with model.avoid_revisits)
     # and the loss's, which reads every action's Q-value.
     actor, value_actor = qvalue_actor_of(network, avoid_revisits), qvalue_actor_of(network, False)
