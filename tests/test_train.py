@@ -13,14 +13,16 @@ from pathlib import Path
 
 import pytest
 import torch
-from torchrl_sketch.config import compose_config
+from torchrl_sketch.config import TrainedLayers, compose_config
 from tensordict import TensorDict
 from torchrl.objectives import DQNLoss
 
 from torchrl_sketch import canvas
 from torchrl_sketch.envs import SketchEnv
 from torchrl_sketch.models import make_qvalue_actor
+from torchrl_sketch.models.qnet import QNetwork
 from torchrl_sketch.runs import REPO_ROOT, load_checkpoint
+from torchrl_sketch.training.dqn import freeze_untrained_layers
 
 EXPERIMENTS = sorted(p.stem for p in (REPO_ROOT / "conf" / "experiment").glob("*.yaml"))
 
@@ -240,6 +242,33 @@ def test_restarts_from_failed_episodes_train_and_resume_with_their_pool(tmp_path
     assert all(torch.equal(states[key][:before], pooled["states"][key]) for key in states), "the pool goes on"
     counts = [float(row.split(",")[1]) for row in restarts_csv.read_text().split()]
     assert counts == sorted(counts) and counts[-1] == final["restart_pool"]["restarts"] > pooled["restarts"]
+
+
+@pytest.mark.parametrize("trained_layers", ["all", "fc", "head"])
+def test_trained_layers_leave_every_other_layer_without_gradient(trained_layers):
+    network = QNetwork()
+    freeze_untrained_layers(network, TrainedLayers(trained_layers))
+    trained = {name for name, parameter in network.named_parameters() if parameter.requires_grad}
+    expected = {"all": {name for name, _ in network.named_parameters()},
+                "fc": {f"output_network.{i}.{kind}" for i in (0, 2) for kind in ("weight", "bias")},
+                "head": {"output_network.2.weight", "output_network.2.bias"}}[trained_layers]
+    assert trained == expected
+
+
+@pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
+def test_double_dqn_with_frozen_convolutions_keeps_their_pretrained_weights(tmp_path):
+    """``dqn.trained_layers=fc``: after the stage's updates both convolution streams hold exactly the weights
+    pre-training left, and the fully connected layers have moved."""
+    process = run_train(tmp_path, "dqn.trained_layers=fc", "stages.evaluate=false")
+    output, _ = process.communicate(timeout=600)
+    assert process.returncode == 0, output
+    pretrained = load_checkpoint(tmp_path / "checkpoints" / "pretrain.pt")["qnet"]
+    agent = load_checkpoint(tmp_path / "checkpoints" / "dqn_last.pt")
+    assert agent["updates"] > 0
+    trained = {key.split("qnet.", 1)[1]: value for key, value in agent["actor"].items() if "qnet." in key}
+    for key, value in pretrained.items():
+        same = torch.equal(trained[key], value)
+        assert same if key.startswith(("global_network", "local_network")) else not same, key
 
 
 @pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
