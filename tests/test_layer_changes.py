@@ -6,7 +6,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from torchrl_sketch.evaluation.layer_changes import LAYER_GROUPS, main
+from torchrl_sketch.evaluation.layer_changes import LAYER_GROUPS, main, random_change
 from torchrl_sketch.models.qnet import QNetwork, load_agent, make_qvalue_actor
 from torchrl_sketch.precision import use_bf16
 from torchrl_sketch.runs import REPO_ROOT, load_checkpoint, save_checkpoint
@@ -60,3 +60,15 @@ def test_networks_of_different_shapes_are_refused(tmp_path):
     save_checkpoint(other, checkpoint)
     with pytest.raises(ValueError, match="different networks"):
         main([str(other), str(START), "--per-category", "1"])
+
+
+def test_a_random_change_is_as_large_as_the_agents_in_every_parameter_and_no_shift_of_the_head():
+    generator = torch.Generator().manual_seed(0)
+    local, head = "module.0.module.qnet.local_network.0.weight", "module.0.module.qnet.output_network.2.weight"
+    start = {local: torch.randn(8, 3, generator=generator), head: torch.randn(6, 4, generator=generator)}
+    agent = {local: start[local] + 0.1 * torch.randn(8, 3, generator=generator),
+             head: start[head] + torch.randn(1, 4, generator=generator)}  # the same shift for every action
+    changed = random_change(start, agent, torch.Generator().manual_seed(1))
+    assert (changed[local] - start[local]).norm() == pytest.approx(float((agent[local] - start[local]).norm()))
+    assert not torch.allclose(changed[local], agent[local])
+    assert torch.allclose(changed[head], start[head], atol=1e-6), "a shared shift re-ranks nothing, so none is drawn"

@@ -8,7 +8,9 @@ start gets that group's change alone, and the greedy agent redraws the validatio
 evaluated (its ``dqn.eval.sketches_per_category``, its precision, its revisit mask). The head's change
 counts without its mean over actions: a shift that every Q-value of a state shares, as the Q-head's
 calibration makes, moves no ranking. A group whose change alone costs similarity is where a stage
-damaged what the start knew; docs/results.md reads the Double-DQN variants this way.
+damaged what the start knew; ``--random N`` adds N random changes of the same size in every
+parameter, to tell the direction of the updates from their size. docs/results.md reads the
+Double-DQN variants this way.
 """
 
 from __future__ import annotations
@@ -43,9 +45,21 @@ def with_changes(actor, start: dict[str, torch.Tensor], agent: dict[str, torch.T
             parameter.copy_(start[name] + ranking_change(name, agent[name] - start[name]) if changed else start[name])
 
 
-def layer_changes(agent_path, start_path, per_category: int | None = None) -> list[dict]:
+def random_change(start: dict[str, torch.Tensor], agent: dict[str, torch.Tensor], generator: torch.Generator) -> dict:
+    """``start`` plus, in every parameter, a Gaussian change as large as the agent's (the head's without
+    its mean over actions): a change of the same size in no learnt direction."""
+    changed = {}
+    for name, value in start.items():
+        size = ranking_change(name, agent[name] - value).norm()
+        noise = ranking_change(name, torch.randn(value.shape, generator=generator).to(value))
+        changed[name] = value + noise * (size / noise.norm())
+    return changed
+
+
+def layer_changes(agent_path, start_path, per_category: int | None = None, random_draws: int = 0) -> list[dict]:
     """One row per layer group (and the start, and every change): relative size of the change and the
-    validation similarity and unfinished share with it alone."""
+    validation similarity and unfinished share with it alone; then ``random_draws`` rows of
+    :func:`random_change` (seeds 0, 1, ...)."""
     checkpoint = load_checkpoint(agent_path)
     cfg = OmegaConf.create(checkpoint["config"])
     bf16 = use_bf16(cfg)
@@ -67,6 +81,12 @@ def layer_changes(agent_path, start_path, per_category: int | None = None) -> li
         metrics = greedy_similarity(cfg, actor, references, int(cfg.dqn.total_strokes))
         rows.append({"layers": group, "relative_change": change / size if size else 0.0,
                      "similarity": metrics["eval/similarity"], "unfinished": metrics["eval/unfinished"]})
+    whole = rows[-1]["relative_change"]
+    for draw in range(random_draws):
+        with_changes(actor, random_change(start, agent, torch.Generator().manual_seed(draw)), agent, [])
+        metrics = greedy_similarity(cfg, actor, references, int(cfg.dqn.total_strokes))
+        rows.append({"layers": f"random, seed {draw}", "relative_change": whole,
+                     "similarity": metrics["eval/similarity"], "unfinished": metrics["eval/unfinished"]})
     return rows
 
 
@@ -76,11 +96,13 @@ def main(argv: Sequence[str] | None = None) -> list[dict]:
     parser.add_argument("agent", help="the trained agent's checkpoint (a Double-DQN run's dqn_best.pt or dqn_last.pt)")
     parser.add_argument("start", help="the checkpoint its stage started from")
     parser.add_argument("--per-category", type=int, help="validation sketches per category (default: the run's own)")
+    parser.add_argument("--random", type=int, default=0, metavar="N",
+                        help="also N draws of a random change as large as the agent's in every parameter")
     parser.add_argument("--threads", type=int, help="torch threads (default: torch's)")
     args = parser.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
-    rows = layer_changes(args.agent, args.start, args.per_category)
+    rows = layer_changes(args.agent, args.start, args.per_category, args.random)
     print("| layers changed | relative change | validation similarity | unfinished |\n|---|---|---|---|")
     for row in rows:
         print(f"| {row['layers']} | {row['relative_change']:.4f} | {100 * row['similarity']:.1f} | "
