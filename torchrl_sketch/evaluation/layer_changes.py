@@ -32,17 +32,27 @@ LAYER_GROUPS = {"global convolutions": "global_network.", "local convolution": "
 HEAD = LAYER_GROUPS["head"]
 
 
+def in_groups(name: str, prefixes: Sequence[str]) -> bool:
+    """Whether the actor's parameter ``name`` belongs to one of the layer groups ``prefixes`` name."""
+    return name.split("qnet.", 1)[-1].startswith(tuple(prefixes))
+
+
 def ranking_change(name: str, change: torch.Tensor) -> torch.Tensor:
     """The part of a parameter's change that can re-rank actions: the head's less its mean over actions."""
-    return change - change.mean(0, keepdim=True) if name.split("qnet.", 1)[-1].startswith(HEAD) else change
+    return change - change.mean(0, keepdim=True) if in_groups(name, [HEAD]) else change
 
 
-def with_changes(actor, start: dict[str, torch.Tensor], agent: dict[str, torch.Tensor], prefixes: Sequence[str]) -> None:
-    """Set ``actor``'s parameters to ``start`` plus the change to ``agent`` in the groups ``prefixes`` name."""
+def with_changes(start: dict[str, torch.Tensor], agent: dict[str, torch.Tensor], prefixes: Sequence[str]) -> dict:
+    """``start`` plus the change to ``agent`` in the groups ``prefixes`` name."""
+    return {name: value + ranking_change(name, agent[name] - value) if in_groups(name, prefixes) else value
+            for name, value in start.items()}
+
+
+def set_parameters(actor, values: dict[str, torch.Tensor]) -> None:
+    """Load ``values`` (by parameter name) into ``actor`` in place: one actor redraws every variant."""
     with torch.no_grad():
         for name, parameter in actor.named_parameters():
-            changed = name.split("qnet.", 1)[-1].startswith(tuple(prefixes))
-            parameter.copy_(start[name] + ranking_change(name, agent[name] - start[name]) if changed else start[name])
+            parameter.copy_(values[name])
 
 
 def random_change(start: dict[str, torch.Tensor], agent: dict[str, torch.Tensor], generator: torch.Generator) -> dict:
@@ -74,16 +84,16 @@ def layer_changes(agent_path, start_path, per_category: int | None = None, rando
     rows = []
     for group, prefixes in [("none (the start)", []), *((g, [p]) for g, p in LAYER_GROUPS.items()),
                             ("all (the agent)", list(LAYER_GROUPS.values()))]:
-        names = [n for n in start if n.split("qnet.", 1)[-1].startswith(tuple(prefixes))]
+        names = [n for n in start if in_groups(n, prefixes)]
         change = sum(float(ranking_change(n, agent[n] - start[n]).square().sum()) for n in names) ** 0.5
         size = sum(float(start[n].square().sum()) for n in names) ** 0.5
-        with_changes(actor, start, agent, prefixes)
+        set_parameters(actor, with_changes(start, agent, prefixes))
         metrics = greedy_similarity(cfg, actor, references, int(cfg.dqn.total_strokes))
         rows.append({"layers": group, "relative_change": change / size if size else 0.0,
                      "similarity": metrics["eval/similarity"], "unfinished": metrics["eval/unfinished"]})
     whole = rows[-1]["relative_change"]
     for draw in range(random_draws):
-        with_changes(actor, random_change(start, agent, torch.Generator().manual_seed(draw)), agent, [])
+        set_parameters(actor, random_change(start, agent, torch.Generator().manual_seed(draw)))
         metrics = greedy_similarity(cfg, actor, references, int(cfg.dqn.total_strokes))
         rows.append({"layers": f"random, seed {draw}", "relative_change": whole,
                      "similarity": metrics["eval/similarity"], "unfinished": metrics["eval/unfinished"]})
