@@ -55,6 +55,13 @@ class TrainedLayers(str, Enum):
     head = "head"  # the last, affine layer alone: a linear Q-function of the pre-trained features
 
 
+class DemonstrationSource(str, Enum):
+    """Who acts in the Double-DQN stage's demonstrations (training/dqn.py, training/lookahead.py)."""
+
+    expert = "expert"        # the closed-loop expert, which knows the reference's strokes
+    lookahead = "lookahead"  # the starting agent, each move the best of its top candidates by a rollout of itself
+
+
 class CalibrationSource(str, Enum):
     """Whose Monte-Carlo returns the Q-head is calibrated to before TD learning (training/dqfd.py)."""
 
@@ -235,6 +242,8 @@ class MarginConfig:
 class DemonstrationsConfig:
     share: float = MISSING
     episodes: int = MISSING
+    source: DemonstrationSource = MISSING
+    candidates: int = MISSING
 
 
 @dataclass
@@ -535,7 +544,7 @@ POSITIVE = (
     "threads", "data.train_size", "data.canvas_size", "env.total_strokes", "env.similarity_scale",
     "env.slow_threshold", "dqn.total_strokes", "dqn.max_total_strokes", "dqn.buffer_size", "dqn.batch_size",
     "dqn.target_update", "dqn.updates_per_batch", "dqn.checkpoint_interval", "dqn.n_steps", "dqn.eval.interval",
-    "dqn.eval.sketches_per_category", "dqn.demonstrations.episodes", "optim.lr", "dqn.state_value.hidden", "dqn.state_value.lr",
+    "dqn.eval.sketches_per_category", "dqn.demonstrations.episodes", "dqn.demonstrations.candidates", "optim.lr", "dqn.state_value.hidden", "dqn.state_value.lr",
     "dqn.state_value.fit_lr", "dqn.munchausen.tau", "dqn.restart.per_episode", "dqn.restart.capacity",
     "pretrain.epochs", "pretrain.batch_size", "pretrain.lr", "pretrain.lr_end", "pretrain.max_strokes", "pretrain.total_strokes",
     "pretrain.references_per_refresh", "pretrain.refresh_every", "pretrain.log_interval",

@@ -30,7 +30,10 @@ margin:                     # large-margin loss on the expert's action (DQfD's J
   margin: 0.8               # l(a_E, a) for a != a_E
 demonstrations:
   share: 0.0                # share of every batch drawn from the expert's own transitions
-  episodes: 256             # expert episodes kept in the demonstration buffer
+  episodes: 256             # episodes kept in the demonstration buffer
+  source: expert            # who acts in them: expert (the closed-loop expert) or lookahead (the starting agent,
+  candidates: 4             # every move the best of its this many top actions by Q, each followed by the agent
+                            # itself to the episode's end: one step of policy iteration, training/lookahead.py)
 calibration:                # before TD: every Q-value of a state shifted by one fitted offset (ranking kept),
   enabled: false            # so that Q(s, a) matches a Monte-Carlo return:
   source: expert            # expert: the expert's, for its action on its demonstrations; agent: the greedy

@@ -308,6 +308,22 @@ class SketchEnv(EnvBase):
         state.error = _popcount(state.canvas ^ state.reference).unsqueeze(1)
         state.visited = self._with_pen(state.visited.mul_(~where.unsqueeze(1)), state.pen)
 
+    def copy_episodes(self, source: SketchEnv, repeats: int) -> None:
+        """Put every environment into the state of one of ``source``'s, each of those ``repeats`` times in a row
+        (``self.batch_size == repeats * source.batch_size``, the same references): the branches of a lookahead
+        (:mod:`torchrl_sketch.training.lookahead`). Exact, revisit mask included, from any state."""
+        if self.batch_size[0] != repeats * source.batch_size[0] or len(self.references) != len(source.references):
+            raise ValueError(f"copy_episodes needs {repeats} x {source.batch_size[0]} environments over the same "
+                             f"{len(source.references)} references, got {self.batch_size[0]} over {len(self.references)}")
+        state, origin = self._state, source.episode
+        for name in EpisodeState.__slots__[:-1]:
+            setattr(state, name, getattr(origin, name).repeat_interleave(repeats, 0).to(self.device))
+        state.carried = {key: value.repeat_interleave(repeats, 0).to(self.device) for key, value in origin.carried.items()}
+
+    def observe(self) -> TensorDict:
+        """The observation of the current state, as :meth:`reset` and :meth:`step` return it (without done keys)."""
+        return self._observation({})
+
     def _follow_references(self, index: torch.Tensor) -> None:
         """Point every environment at its row ``index`` (int64 ``[B]``) of ``references``: the reference
         canvas, category, ink and carried keys that a reset or a restore then holds."""

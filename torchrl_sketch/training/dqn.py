@@ -52,7 +52,7 @@ from torchrl.modules import EGreedyModule
 from torchrl.objectives import DQNLoss, HardUpdate
 
 from torchrl_sketch import canvas
-from torchrl_sketch.config import TrainedLayers, to_container
+from torchrl_sketch.config import DemonstrationSource, TrainedLayers, to_container
 from torchrl_sketch.envs import SketchEnv
 from torchrl_sketch.envs.episode_metrics import unfinished
 from torchrl_sketch.models import agent_state, load_classifier_reward
@@ -76,6 +76,7 @@ from torchrl_sketch.training.dqfd import (
     monte_carlo_returns,
 )
 from torchrl_sketch.training.expert import EXPERT_IN_KEYS, SketchExpert, expert_policy
+from torchrl_sketch.training.lookahead import RolloutLookahead
 
 CHECKPOINT = "checkpoints/dqn_last.pt"
 BEST_CHECKPOINT = "checkpoints/dqn_best.pt"
@@ -379,31 +380,54 @@ def uses_expert(cfg: DictConfig) -> bool:
     """Whether any DQfD switch needs the closed-loop expert."""
     dqn = cfg.dqn
     calibrates_to_expert = dqn.calibration.enabled and dqn.calibration.source.value == "expert"
-    return labels_agent_transitions(cfg) or dqn.demonstrations.share > 0 or calibrates_to_expert or uses_guide(cfg)
+    expert_demonstrations = dqn.demonstrations.source is DemonstrationSource.expert and (
+        dqn.demonstrations.share > 0 or calibrates_to_expert)
+    return labels_agent_transitions(cfg) or expert_demonstrations or uses_guide(cfg)
 
 
 @torch.no_grad()
-def training_episodes(cfg: DictConfig, policy, env: SketchEnv, generator: torch.Generator) -> TensorDict:
-    """``dqn.demonstrations.episodes`` whole episodes ``[E, T]`` of ``policy`` on random training
-    sketches, in the training environment (Theta rewards included)."""
+def training_episodes(cfg: DictConfig, policy_for, env: SketchEnv, generator: torch.Generator) -> TensorDict:
+    """``dqn.demonstrations.episodes`` whole episodes ``[E, T]`` on random training sketches, in the
+    training environment (Theta rewards included), of the policy ``policy_for(episode_env)`` returns."""
     count = int(cfg.dqn.demonstrations.episodes)
     indices = torch.randint(len(env.references), (count,), generator=generator)
     episode_env = make_env(cfg, env.references, env.theta, env.device, int(cfg.seed), count)
     start = episode_env.reset(TensorDict(reference_index=indices.to(env.device), batch_size=[count], device=env.device))
-    return episode_env.rollout(env.total_strokes, policy, auto_reset=False, tensordict=start)
+    return episode_env.rollout(env.total_strokes, policy_for(episode_env), auto_reset=False, tensordict=start)
 
 
-def demonstrations(cfg: DictConfig, expert: SketchExpert, env: SketchEnv, generator: torch.Generator) -> TensorDict:
-    """Expert episodes ``[E, T]`` (:func:`training_episodes`), with ``"expert_action"``."""
-    episodes = training_episodes(cfg, expert_policy(expert), env, generator)
+def demonstrations(cfg: DictConfig, expert: SketchExpert | None, actor, env: SketchEnv,
+                   generator: torch.Generator) -> tuple[TensorDict, dict[str, float]]:
+    """Demonstration episodes ``[E, T]`` (:func:`training_episodes`) with ``"expert_action"``, of the
+    expert or of the starting ``actor`` improved by its own rollouts (``dqn.demonstrations.source``),
+    and what they measured."""
+    source = cfg.dqn.demonstrations.source
+    if source is DemonstrationSource.expert:
+        episodes = training_episodes(cfg, lambda _: expert_policy(expert), env, generator)
+        episodes["expert_action"] = episodes["action"]
+        return episodes, {}
+    lookahead = {}
+
+    def improved(episode_env: SketchEnv) -> RolloutLookahead:
+        candidates = int(cfg.dqn.demonstrations.candidates)
+        branches = make_env(cfg, env.references, env.theta, env.device, int(cfg.seed), candidates * episode_env.batch_size[0])
+        lookahead["policy"] = RolloutLookahead(actor, episode_env, branches, candidates)
+        return lookahead["policy"]
+
+    actor.eval()
+    started = time.perf_counter()
+    episodes = training_episodes(cfg, improved, env, generator)
+    actor.train()
     episodes["expert_action"] = episodes["action"]
-    return episodes
+    return episodes, {"demonstrations/changed_moves": lookahead["policy"].changed_moves / episodes.numel(),
+                      "demonstrations/final_similarity": float(episodes["next", "similarity"][:, -1].mean()),
+                      "demonstrations/seconds": time.perf_counter() - started}
 
 
 def greedy_episodes(cfg: DictConfig, actor, env: SketchEnv, generator: torch.Generator) -> TensorDict:
     """:func:`training_episodes` of the greedy agent (``actor`` in eval mode meanwhile)."""
     actor.eval()
-    episodes = training_episodes(cfg, actor, env, generator)
+    episodes = training_episodes(cfg, lambda _: actor, env, generator)
     actor.train()
     return episodes
 
@@ -474,8 +498,9 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
     calibrate = bool(dqn.calibration.enabled) and not resuming  # a resumed Q-head is calibrated already
     to_expert = dqn.calibration.source.value == "expert"
     demo_buffer, demos = None, None
-    if expert is not None and (demo_share > 0 or (calibrate and to_expert)):
-        demos = demonstrations(cfg, expert, env, generator)
+    if demo_share > 0 or (calibrate and to_expert):
+        demos, measured = demonstrations(cfg, expert, actor, env, generator)
+        log_metrics(logger, measured, 0)
         if demo_share > 0:
             demo_buffer = make_replay_buffer(cfg, demos.numel(), device)
             demo_buffer.extend(demos)
