@@ -10,8 +10,9 @@ a target-network sync every ``target_update`` strokes, whatever ``updates_per_ba
 start once the replay buffer holds ``warmup_frames`` transitions.
 
 Beyond the paper, each a switch of ``conf/dqn`` that ``+experiment=paper`` leaves off
-(:mod:`torchrl_sketch.training.dqfd`): n-step returns (``n_steps``), expert demonstrations kept in
-their own buffer and sampled at a fixed share of every batch (``demonstrations``), DQfD's
+(:mod:`torchrl_sketch.training.dqfd`): n-step returns (``n_steps``), demonstrations kept in their own
+buffer and sampled at a fixed share of every batch (``demonstrations``: the closed-loop expert's, or the
+starting agent's own improved by its rollouts, :mod:`torchrl_sketch.training.lookahead`), DQfD's
 large-margin loss on the expert's action for those demonstrations (``margin.weight``) and, annealed
 over training, for the agent's own transitions labelled by the closed-loop expert as they are
 collected (``margin.agent_weight`` -> ``margin.agent_weight_end``), and a calibration of the Q-head

@@ -1,0 +1,120 @@
+"""The agent improved by its own rollouts (training/lookahead.py) and the env copies it plays them in."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from torchrl_sketch.config import compose_config
+from torchrl_sketch.data import PAPER_CATEGORIES, build_references, load_category
+from torchrl_sketch.envs import SketchEnv
+from torchrl_sketch.evaluation import lookahead
+from torchrl_sketch.models import QNetwork, make_qvalue_actor
+from torchrl_sketch.runs import load_checkpoint
+from torchrl_sketch.train import resolve_checkpoint
+from torchrl_sketch.training.dqn import run_dqn, uses_expert
+from torchrl_sketch.training.lookahead import RolloutLookahead
+
+torch.set_num_threads(1)
+STROKES = 20
+
+
+@pytest.fixture(scope="module")
+def references():
+    drawings = [d for c in ("triangle", "hammer", "sun") for d in load_category(None, c, limit=3)]
+    return build_references(drawings, PAPER_CATEGORIES)
+
+
+def _greedy_actor():
+    """A fresh Q-network's greedy actor that follows the revisit mask: a poor but deterministic policy."""
+    torch.manual_seed(0)
+    qnet = QNetwork(remaining_ink=True, time_features=True, total_strokes=STROKES, pixel_strokes=STROKES)
+    return make_qvalue_actor(qnet, avoid_revisits=True).eval()
+
+
+def _episode(references, policy_for, candidates: int = 1):
+    """One episode per reference of ``policy_for(env)``, from the references' starts."""
+    env = SketchEnv(references, len(references), pixel_strokes=STROKES, total_strokes=STROKES, seed=0)
+    start = env.reset(TensorDict(reference_index=torch.arange(len(references)), batch_size=[len(references)]))
+    policy = policy_for(env)
+    with torch.no_grad():
+        return env.rollout(STROKES, policy, auto_reset=False, tensordict=start), policy
+
+
+def test_copied_episodes_continue_exactly_as_their_originals(references):
+    """After random moves, each copy of an episode (revisit mask included) gives the original's
+    observations and rewards under the same moves; a copy of the wrong size is refused."""
+    original = SketchEnv(references, 9, pixel_strokes=STROKES, total_strokes=STROKES, seed=0)
+    copies = SketchEnv(references, 18, pixel_strokes=STROKES, total_strokes=STROKES, seed=1)
+    original.reset(), copies.reset()
+    moves = torch.Generator().manual_seed(0)
+
+    def random_moves(env):
+        return torch.multinomial(env.action_mask().float(), 1, generator=moves).squeeze(1)
+
+    for _ in range(8):
+        original.advance(random_moves(original))
+    copies.copy_episodes(original, 2)
+    for _ in range(8):
+        action = random_moves(original)
+        reward, _ = original.advance(action)
+        copied_reward, _ = copies.advance(action.repeat_interleave(2))
+        assert torch.equal(copied_reward, reward.repeat_interleave(2, 0))
+        seen, copied = original.observe(), copies.observe()
+        for key in ("canvas", "pen", "step_count", "similarity", "action_mask", "reference_id"):
+            assert torch.equal(copied[key], seen[key].repeat_interleave(2, 0)), key
+    with pytest.raises(ValueError, match="copy_episodes needs 3 x 9 environments"):
+        copies.copy_episodes(original, 3)
+
+
+def test_lookahead_with_one_candidate_is_the_greedy_agent(references):
+    actor = _greedy_actor()
+    greedy, _ = _episode(references, lambda env: actor)
+    lookahead, policy = _episode(references, lambda env: RolloutLookahead(
+        actor, env, SketchEnv(references, len(references), pixel_strokes=STROKES, total_strokes=STROKES), 1))
+    assert torch.equal(lookahead["action"], greedy["action"]) and policy.changed_moves == 0
+
+
+def test_lookahead_returns_are_exact_and_never_worse_than_the_agents(references):
+    """The agent's own candidate scores what the agent's episode scores from the same state; the improved
+    policy's episode returns at least the agent's on every reference (policy improvement), and more on some."""
+    actor = _greedy_actor()
+    greedy, _ = _episode(references, lambda env: actor)
+    greedy_return = greedy["next", "reward"].squeeze(-1).sum(1)
+
+    def improved(env):
+        return RolloutLookahead(actor, env, SketchEnv(references, 3 * len(references), pixel_strokes=STROKES,
+                                                      total_strokes=STROKES), 3)
+
+    env = SketchEnv(references, len(references), pixel_strokes=STROKES, total_strokes=STROKES, seed=0)
+    start = env.reset(TensorDict(reference_index=torch.arange(len(references)), batch_size=[len(references)]))
+    policy = improved(env)
+    with torch.no_grad():
+        values = actor(start.clone())["action_value"].masked_fill(~start["action_mask"], -float("inf"))
+        returns = policy.rollout_returns(values.topk(3, dim=1).indices)
+    assert torch.allclose(returns[:, 0], greedy_return, atol=1e-4)
+    assert torch.equal(env.observe()["canvas"], start["canvas"]), "the episode itself is left where it was"
+    lookahead, policy = _episode(references, improved)
+    lookahead_return = lookahead["next", "reward"].squeeze(-1).sum(1)
+    assert (lookahead_return >= greedy_return - 1e-4).all()
+    assert (lookahead_return > greedy_return + 1e-3).any() and policy.changed_moves > 0
+
+
+@pytest.mark.usefixtures("quickdraw_root")
+def test_double_dqn_learns_from_the_agents_improved_episodes(tmp_path):
+    """``dqn.demonstrations.source=lookahead``: the smoke run's demonstrations are the starting agent's
+    improved episodes, counted and timed in the log; the closed-loop expert is not needed."""
+    cfg = compose_config("train", ["+experiment=smoke", "dqn.demonstrations.share=0.25", "dqn.demonstrations.episodes=4",
+                                   "dqn.demonstrations.source=lookahead", "dqn.margin.weight=10"])
+    assert not uses_expert(cfg)
+    state = load_checkpoint(run_dqn(cfg, tmp_path, None, resolve_checkpoint(cfg.stages.classifier)))
+    assert state["frames"] == 256
+    logged = tmp_path / "logs/dqn/scalars/demonstrations"
+    changed = float((logged / "changed_moves.csv").read_text().split(",")[1])
+    assert 0 <= changed <= 1 and (logged / "final_similarity.csv").is_file()
+    # The trained agent against its own improvement, on its run's validation sketches.
+    result = lookahead.main([str(tmp_path / "checkpoints/dqn_last.pt"), "--candidates", "3", "--per-category", "1"])
+    assert result["sketches"] == len(PAPER_CATEGORIES)
+    assert result["lookahead"]["return"] >= result["greedy"]["return"] - 1e-4
+    assert 0 <= result["lookahead"]["changed_moves"] <= 1

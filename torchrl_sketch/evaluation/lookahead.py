@@ -1,0 +1,84 @@
+"""How much an agent's own returns could still improve it: its greedy episodes against one step of policy iteration.
+
+``python -m torchrl_sketch.evaluation.lookahead AGENT [--candidates K] [--per-category N]``
+
+The agent redraws the validation sketches of its run (its config, precision and revisit mask) once
+greedily and once improved by its own rollouts (:class:`torchrl_sketch.training.lookahead.RolloutLookahead`:
+each move the best of its ``K`` top actions by Q, each followed by the agent to the episode's end).
+The gap between the two is what one exact step of policy iteration finds in the agent's returns;
+``dqn.demonstrations.source=lookahead`` trains on such episodes. The improved redraw costs ``K``
+times the rest of the episode per move: about ``75 * K`` greedy episodes' worth.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Sequence
+
+import torch
+from omegaconf import OmegaConf
+
+from torchrl_sketch.envs import SketchEnv
+from torchrl_sketch.envs.rollout import Episodes, run_episodes
+from torchrl_sketch.models.qnet import load_agent
+from torchrl_sketch.precision import use_bf16
+from torchrl_sketch.runs import load_checkpoint
+from torchrl_sketch.training.common import evaluation_references
+from torchrl_sketch.training.lookahead import RolloutLookahead
+
+
+def summary(episodes: Episodes) -> dict[str, float]:
+    """Mean similarity, unfinished share and return of a redraw."""
+    return {"similarity": float(episodes.similarity.mean()), "unfinished": float(episodes.unfinished.float().mean()),
+            "return": float(episodes.total_reward.mean())}
+
+
+def lookahead_gain(agent_path, candidates: int = 4, per_category: int | None = None) -> dict[str, dict]:
+    """The greedy and the improved redraws of the run's validation sketches: each a :func:`summary`,
+    the improved one with its share of changed moves and its seconds."""
+    checkpoint = load_checkpoint(agent_path)
+    cfg = OmegaConf.create(checkpoint["config"])
+    actor = load_agent(agent_path, bf16=use_bf16(cfg), avoid_revisits=bool(checkpoint.get("avoid_revisits", False)))
+    per_category = int(cfg.dqn.eval.sketches_per_category) if per_category is None else per_category
+    references = evaluation_references(cfg, per_category)
+    strokes = int(cfg.dqn.total_strokes)
+
+    def env(num_envs: int) -> SketchEnv:  # as the periodic evaluation's: the similarity gain rewards every move
+        return SketchEnv(references, batch_size=num_envs, pixel_strokes=strokes, total_strokes=strokes)
+
+    greedy = run_episodes(env(len(references)), actor)
+    episodes = env(len(references))
+    policy = RolloutLookahead(actor, episodes, env(candidates * len(references)), candidates)
+    started = time.perf_counter()
+    improved = run_episodes(episodes, policy)
+    seconds = time.perf_counter() - started
+    return {"greedy": summary(greedy),
+            "lookahead": {**summary(improved), "changed_moves": policy.changed_moves / (len(references) * strokes),
+                          "seconds": seconds},
+            "sketches": len(references)}
+
+
+def main(argv: Sequence[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(prog="python -m torchrl_sketch.evaluation.lookahead",
+                                     description=__doc__.split("\n\n")[0])
+    parser.add_argument("agent", help="an agent checkpoint that holds its run's config (a Double-DQN run's "
+                                      "dqn_best.pt or dqn_last.pt, checkpoints/agent_dqn.pt)")
+    parser.add_argument("--candidates", type=int, default=4, help="top actions by Q tried at every move (default 4)")
+    parser.add_argument("--per-category", type=int, help="validation sketches per category (default: the run's own)")
+    parser.add_argument("--threads", type=int, help="torch threads (default: torch's)")
+    args = parser.parse_args(argv)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    result = lookahead_gain(args.agent, args.candidates, args.per_category)
+    greedy, improved = result["greedy"], result["lookahead"]
+    print(f"{result['sketches']} validation sketches, {args.candidates} candidates per move\n"
+          "| policy | similarity | unfinished | return |\n|---|---|---|---|")
+    for name, row in (("greedy agent", greedy), ("agent improved by its rollouts", improved)):
+        print(f"| {name} | {100 * row['similarity']:.2f} | {100 * row['unfinished']:.1f}% | {row['return']:.2f} |")
+    print(f"moves changed: {100 * improved['changed_moves']:.1f}%, {improved['seconds']:.0f} s")
+    return result
+
+
+if __name__ == "__main__":
+    main()
