@@ -33,10 +33,15 @@ def _greedy_actor():
     return make_qvalue_actor(qnet, avoid_revisits=True).eval()
 
 
-def _episode(references, policy_for, candidates: int = 1):
-    """One episode per reference of ``policy_for(env)``, from the references' starts."""
+def _started(references):
+    """An env of one environment per reference, reset to the references' starts, and its first observation."""
     env = SketchEnv(references, len(references), pixel_strokes=STROKES, total_strokes=STROKES, seed=0)
-    start = env.reset(TensorDict(reference_index=torch.arange(len(references)), batch_size=[len(references)]))
+    return env, env.reset(TensorDict(reference_index=torch.arange(len(references)), batch_size=[len(references)]))
+
+
+def _episode(references, policy_for):
+    """One episode per reference of ``policy_for(env)``, from the references' starts."""
+    env, start = _started(references)
     policy = policy_for(env)
     with torch.no_grad():
         return env.rollout(STROKES, policy, auto_reset=False, tensordict=start), policy
@@ -87,8 +92,7 @@ def test_lookahead_returns_are_exact_and_never_worse_than_the_agents(references)
         return RolloutLookahead(actor, env, SketchEnv(references, 3 * len(references), pixel_strokes=STROKES,
                                                       total_strokes=STROKES), 3)
 
-    env = SketchEnv(references, len(references), pixel_strokes=STROKES, total_strokes=STROKES, seed=0)
-    start = env.reset(TensorDict(reference_index=torch.arange(len(references)), batch_size=[len(references)]))
+    env, start = _started(references)
     policy = improved(env)
     with torch.no_grad():
         values = actor(start.clone())["action_value"].masked_fill(~start["action_mask"], -float("inf"))

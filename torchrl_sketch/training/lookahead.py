@@ -54,7 +54,7 @@ class RolloutLookahead(TensorDictModuleBase):
         branches.copy_episodes(self.episodes, self.candidates)
         reward, done = branches.advance(candidates.reshape(-1))
         returns = reward.squeeze(1)
-        while not bool(done.all()):  # every episode of a batch of demonstrations has the same step count
+        while not bool(done.all()):  # the episodes started together, so they all end at this step
             reward, done = branches.advance(self.actor(branches.observe())["action"])
             returns = returns + reward.squeeze(1)
         return returns.reshape(-1, self.candidates)
