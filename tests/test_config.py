@@ -59,6 +59,12 @@ def test_demonstrations_and_self_imitation_leave_room_for_fresh_transitions():
     compose_config("train", ["dqn.demonstrations.share=0.5", "dqn.self_imitation.share=0.25"])
 
 
+def test_demonstration_files_must_exist(tmp_path):
+    missing = tmp_path / "demonstrations.pt"
+    with pytest.raises(ConfigError, match=rf"dqn.demonstrations.files\[0\]='{missing}': no such file"):
+        compose_config("train", [f"dqn.demonstrations.files=[{missing}]"])
+
+
 def test_munchausen_needs_one_step_transitions_and_a_lower_clip():
     with pytest.raises(ConfigError, match=r"dqn.munchausen.alpha=0.9 with dqn.n_steps=3: .* expected dqn.n_steps=1"):
         compose_config("train", ["dqn.munchausen.alpha=0.9", "dqn.n_steps=3"])

@@ -13,7 +13,7 @@ from torchrl_sketch.evaluation import lookahead
 from torchrl_sketch.models import QNetwork, make_qvalue_actor
 from torchrl_sketch.runs import load_checkpoint
 from torchrl_sketch.train import resolve_checkpoint
-from torchrl_sketch.training.dqn import run_dqn, uses_expert
+from torchrl_sketch.training.dqn import DEMONSTRATIONS, run_dqn, uses_expert
 from torchrl_sketch.training.lookahead import RolloutLookahead
 
 torch.set_num_threads(1)
@@ -122,3 +122,34 @@ def test_double_dqn_learns_from_the_agents_improved_episodes(tmp_path):
     assert result["sketches"] == len(PAPER_CATEGORIES)
     assert result["lookahead"]["return"] >= result["greedy"]["return"] - 1e-4
     assert 0 <= result["lookahead"]["changed_moves"] <= 1
+
+
+@pytest.mark.usefixtures("quickdraw_root")
+def test_a_run_reuses_the_demonstrations_an_earlier_run_kept(tmp_path):
+    """Every run keeps its demonstrations: a resumed run reads them back, ``dqn.demonstrations.files``
+    trains another run on them without rebuilding them, and a file made with other episode settings is
+    refused by name."""
+    overrides = ["+experiment=smoke", "dqn.demonstrations.share=0.25", "dqn.demonstrations.episodes=3",
+                 "dqn.demonstrations.source=lookahead", "dqn.margin.weight=10"]
+    first = tmp_path / "first"
+    run_dqn(compose_config("train", overrides), first, None, resolve_checkpoint("checkpoints/classifier_paper13.pt"))
+    kept = first / DEMONSTRATIONS
+    episodes = load_checkpoint(kept)
+    assert episodes["batch_size"] == [3, 16]
+    logged = first / "logs/dqn/scalars/demonstrations/changed_moves.csv"
+    run_dqn(compose_config("train", [*overrides, "resume=true", "dqn.max_total_strokes=512"]), first, None,
+            resolve_checkpoint("checkpoints/classifier_paper13.pt"))
+    assert load_checkpoint(first / "checkpoints/dqn_last.pt")["frames"] == 512
+    assert len(logged.read_text().split()) == 1, "the resumed run read its demonstrations back, not rebuilt them"
+
+    again = tmp_path / "again"
+    cfg = compose_config("train", [*overrides, "seed=1", f"dqn.demonstrations.files=[{kept},{kept}]"])
+    run_dqn(cfg, again, None, resolve_checkpoint(cfg.stages.classifier))
+    joined = load_checkpoint(again / DEMONSTRATIONS)
+    assert joined["batch_size"] == [6, 16], "both files' episodes, joined"
+    assert torch.equal(joined["episodes"]["expert_action"][3:], episodes["episodes"]["expert_action"])
+    assert not (again / "logs/dqn/scalars/demonstrations").exists(), "nothing was rebuilt"
+
+    cfg = compose_config("train", [*overrides, "dqn.demonstrations.candidates=3", f"dqn.demonstrations.files=[{kept}]"])
+    with pytest.raises(ValueError, match=rf"{kept}: its demonstrations were made with candidates=4, but this run has candidates=3"):
+        run_dqn(cfg, tmp_path / "refused", None, resolve_checkpoint(cfg.stages.classifier))

@@ -244,6 +244,7 @@ class DemonstrationsConfig:
     episodes: int = MISSING
     source: DemonstrationSource = MISSING
     candidates: int = MISSING
+    files: list[str] = MISSING
 
 
 @dataclass
@@ -638,6 +639,10 @@ def validate(cfg: DictConfig) -> DictConfig:
     clip = OmegaConf.select(cfg, "dqn.munchausen.clip")
     if clip is not None and clip > 0:
         errors.append(f"dqn.munchausen.clip={clip}: it is the lower clip of tau * log pi <= 0, so expected a number <= 0")
+    for index, file in enumerate(OmegaConf.select(cfg, "dqn.demonstrations.files") or []):
+        if not Path(file).is_file():
+            errors.append(f"dqn.demonstrations.files[{index}]={file!r}: no such file; expected the "
+                          "checkpoints/demonstrations.pt of an earlier Double-DQN run")
     canvas_size = OmegaConf.select(cfg, "data.canvas_size")
     if canvas_size is not None and canvas_size < 36:
         errors.append(f"data.canvas_size={canvas_size}: the global network of Table 1 needs at least 36 pixels")

@@ -34,6 +34,9 @@ demonstrations:
   source: expert            # who acts in them: expert (the closed-loop expert) or lookahead (the starting agent,
   candidates: 4             # every move the best of its this many top actions by Q, each followed by the agent
                             # itself to the episode's end: one step of policy iteration, training/lookahead.py)
+  files: []                 # checkpoints/demonstrations.pt of earlier runs (every run keeps its own there), joined
+                            # and used instead of new episodes (episodes, source's cost skipped); they must share
+                            # this run's data, model, env and source settings
 calibration:                # before TD: every Q-value of a state shifted by one fitted offset (ranking kept),
   enabled: false            # so that Q(s, a) matches a Monte-Carlo return:
   source: expert            # expert: the expert's, for its action on its demonstrations; agent: the greedy

@@ -81,6 +81,7 @@ from torchrl_sketch.training.lookahead import RolloutLookahead
 
 CHECKPOINT = "checkpoints/dqn_last.pt"
 BEST_CHECKPOINT = "checkpoints/dqn_best.pt"
+DEMONSTRATIONS = "checkpoints/demonstrations.pt"
 LOSS_KEYS = (*OBSERVATION_KEYS, "action_mask", "action",
              *(("next", key) for key in (*OBSERVATION_KEYS, "action_mask", "reward", "terminated")))
 """What the TD loss reads of a transition."""
@@ -425,6 +426,36 @@ def demonstrations(cfg: DictConfig, expert: SketchExpert | None, actor, env: Ske
                       "demonstrations/seconds": time.perf_counter() - started}
 
 
+def episode_settings(config: dict) -> dict:
+    """What a run's demonstration episodes depend on, from its resolved ``config``: runs that agree on it
+    can share their ``demonstrations.pt`` (the seed only picks which sketches are drawn)."""
+    env = {key: value for key, value in config["env"].items() if key not in ("seed", "device")}
+    demos = config["dqn"]["demonstrations"]
+    return {"data": config["data"], "model": config["model"], "env": env,
+            "source": demos["source"], "candidates": demos["candidates"]}
+
+
+def save_demonstrations(path: Path, cfg: DictConfig, episodes: TensorDict) -> None:
+    """Keep a run's demonstration episodes, so that a resumed run and later runs need not rebuild them."""
+    save_checkpoint(path, {"episodes": episodes.cpu().to_dict(), "batch_size": list(episodes.batch_size),
+                           "config": to_container(cfg)})
+
+
+def load_demonstrations(cfg: DictConfig, paths: list[Path], device: torch.device) -> TensorDict:
+    """The demonstration episodes saved by earlier runs (:func:`save_demonstrations`), joined; each file
+    must have been made with this run's :func:`episode_settings`."""
+    mine, parts = episode_settings(to_container(cfg)), []
+    for path in paths:
+        state = load_checkpoint(path, device)
+        theirs = episode_settings(state["config"])
+        for key in mine:
+            if theirs[key] != mine[key]:
+                raise ValueError(f"{path}: its demonstrations were made with {key}={theirs[key]}, but this run has "
+                                 f"{key}={mine[key]}; expected the same (dqn.demonstrations.files)")
+        parts.append(TensorDict(state["episodes"], batch_size=state["batch_size"], device=device))
+    return torch.cat(parts)
+
+
 def greedy_episodes(cfg: DictConfig, actor, env: SketchEnv, generator: torch.Generator) -> TensorDict:
     """:func:`training_episodes` of the greedy agent (``actor`` in eval mode meanwhile)."""
     actor.eval()
@@ -500,8 +531,15 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
     to_expert = dqn.calibration.source.value == "expert"
     demo_buffer, demos = None, None
     if demo_share > 0 or (calibrate and to_expert):
-        demos, measured = demonstrations(cfg, expert, actor, env, generator)
-        log_metrics(logger, measured, 0)
+        demos_path = run_dir / DEMONSTRATIONS
+        saved = [demos_path] if resuming and demos_path.is_file() else [Path(file) for file in dqn.demonstrations.files]
+        if saved:
+            demos = load_demonstrations(cfg, saved, device)
+        else:
+            demos, measured = demonstrations(cfg, expert, actor, env, generator)
+            log_metrics(logger, measured, 0)
+        if not demos_path.is_file():
+            save_demonstrations(demos_path, cfg, demos)
         if demo_share > 0:
             demo_buffer = make_replay_buffer(cfg, demos.numel(), device)
             demo_buffer.extend(demos)
