@@ -39,6 +39,11 @@ def _started(references):
     return env, env.reset(TensorDict(reference_index=torch.arange(len(references)), batch_size=[len(references)]))
 
 
+def _branches_for(references):
+    """The lookahead's factory of branch environments over ``references``."""
+    return lambda size: SketchEnv(references, size, pixel_strokes=STROKES, total_strokes=STROKES)
+
+
 def _episode(references, policy_for):
     """One episode per reference of ``policy_for(env)``, from the references' starts."""
     env, start = _started(references)
@@ -76,21 +81,20 @@ def test_copied_episodes_continue_exactly_as_their_originals(references):
 def test_lookahead_with_one_candidate_is_the_greedy_agent(references):
     actor = _greedy_actor()
     greedy, _ = _episode(references, lambda env: actor)
-    lookahead, policy = _episode(references, lambda env: RolloutLookahead(
-        actor, env, SketchEnv(references, len(references), pixel_strokes=STROKES, total_strokes=STROKES), 1))
+    lookahead, policy = _episode(references, lambda env: RolloutLookahead(actor, env, _branches_for(references), 1))
     assert torch.equal(lookahead["action"], greedy["action"]) and policy.changed_moves == 0
 
 
 def test_lookahead_returns_are_exact_and_never_worse_than_the_agents(references):
-    """The agent's own candidate scores what the agent's episode scores from the same state; the improved
-    policy's episode returns at least the agent's on every reference (policy improvement), and more on some."""
+    """The agent's own candidate scores what the agent's episode scores from the same state, and the
+    continuation kept after a move is the agent's own from the next state; the improved policy's episode
+    returns at least the agent's on every reference (policy improvement), and more on some."""
     actor = _greedy_actor()
     greedy, _ = _episode(references, lambda env: actor)
     greedy_return = greedy["next", "reward"].squeeze(-1).sum(1)
 
     def improved(env):
-        return RolloutLookahead(actor, env, SketchEnv(references, 3 * len(references), pixel_strokes=STROKES,
-                                                      total_strokes=STROKES), 3)
+        return RolloutLookahead(actor, env, _branches_for(references), 3)
 
     env, start = _started(references)
     policy = improved(env)
@@ -99,6 +103,14 @@ def test_lookahead_returns_are_exact_and_never_worse_than_the_agents(references)
         returns = policy.rollout_returns(values.topk(3, dim=1).indices)
     assert torch.allclose(returns[:, 0], greedy_return, atol=1e-4)
     assert torch.equal(env.observe()["canvas"], start["canvas"]), "the episode itself is left where it was"
+    # The rollout of the move made is kept as the agent's continuation from the next state: exactly
+    # what a fresh rollout of the agent from there gives, so the next move need not play it again.
+    with torch.no_grad():
+        env.advance(policy(start.clone())["action"])
+        kept_rewards, kept_actions = policy.continuation
+        after = env.observe()
+        fresh_rewards, fresh_actions = policy.rollouts(actor(after)["action"][:, None])
+    assert torch.equal(kept_actions, fresh_actions) and torch.equal(kept_rewards, fresh_rewards)
     lookahead, policy = _episode(references, improved)
     lookahead_return = lookahead["next", "reward"].squeeze(-1).sum(1)
     assert (lookahead_return >= greedy_return - 1e-4).all()

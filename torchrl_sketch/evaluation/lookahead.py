@@ -49,7 +49,7 @@ def lookahead_gain(agent_path, candidates: int = 4, per_category: int | None = N
 
     greedy = run_episodes(env(len(references)), actor)
     episodes = env(len(references))
-    policy = RolloutLookahead(actor, episodes, env(candidates * len(references)), candidates)
+    policy = RolloutLookahead(actor, episodes, env, candidates)
     started = time.perf_counter()
     improved = run_episodes(episodes, policy)
     seconds = time.perf_counter() - started

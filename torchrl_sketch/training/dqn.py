@@ -411,9 +411,9 @@ def demonstrations(cfg: DictConfig, expert: SketchExpert | None, actor, env: Ske
     lookahead = {}
 
     def improved(episode_env: SketchEnv) -> RolloutLookahead:
-        candidates = int(cfg.dqn.demonstrations.candidates)
-        branches = make_env(cfg, env.references, env.theta, env.device, int(cfg.seed), candidates * episode_env.batch_size[0])
-        lookahead["policy"] = RolloutLookahead(actor, episode_env, branches, candidates)
+        lookahead["policy"] = RolloutLookahead(
+            actor, episode_env, lambda size: make_env(cfg, env.references, env.theta, env.device, int(cfg.seed), size),
+            int(cfg.dqn.demonstrations.candidates))
         return lookahead["policy"]
 
     actor.eval()

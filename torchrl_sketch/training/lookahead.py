@@ -13,6 +13,8 @@ DQfD's margin and TD then teach the network the few moves where its own returns 
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
@@ -23,38 +25,63 @@ from torchrl_sketch.envs.sketch_env import SketchEnv
 class RolloutLookahead(TensorDictModuleBase):
     """Policy for ``episodes`` (whose state it reads): each move the best of ``actor``'s top ``candidates``.
 
-    ``branches`` is an environment of ``candidates * episodes.batch_size`` over the same references
-    and rewards, where the candidates are played out. ``actor`` is a greedy ``QValueActor`` whose argmax
-    follows ``"action_mask"``; it is called in eval mode and not trained here. Counts the moves where the
+    ``branches_for(n)`` builds an environment of ``n`` episodes over the same references and rewards,
+    where candidates are played out. ``actor`` is a greedy ``QValueActor`` whose argmax follows
+    ``"action_mask"``; it is called in eval mode and not trained here. The rollout of the move made
+    is the agent's own continuation from the next state, so it is kept as the next move's own
+    candidate and only the other ``candidates - 1`` are played out. Counts the moves where the
     improved choice differs from the agent's in :attr:`changed_moves`.
     """
 
-    def __init__(self, actor, episodes: SketchEnv, branches: SketchEnv, candidates: int) -> None:
+    def __init__(self, actor, episodes: SketchEnv, branches_for: Callable[[int], SketchEnv], candidates: int) -> None:
         super().__init__()
         if candidates < 1:
             raise ValueError(f"candidates must be >= 1, got {candidates}")
         self.in_keys, self.out_keys = list(actor.in_keys), ["action"]
-        self.actor, self.episodes, self.branches, self.candidates = actor, episodes, branches, int(candidates)
+        self.actor, self.episodes, self.candidates = actor, episodes, int(candidates)
+        self.branches_for, self.branches = branches_for, {}
         self.changed_moves = 0
+        self.continuation = None  # (rewards, actions) [B, 1, L] of the agent from the current state on
 
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         values = self.actor(tensordict.clone(False))["action_value"].float()
         values = values.masked_fill(~tensordict["action_mask"], -float("inf"))
-        candidates = values.topk(self.candidates, dim=1).indices  # column 0: the agent's own choice
-        returns = self.rollout_returns(candidates)
-        best = returns.argmax(1, keepdim=True)  # the first of equal returns: the agent's own where it ties
+        if self.continuation is None:  # the episodes' first move
+            self.continuation = self.rollouts(values.argmax(1, keepdim=True))
+        own_rewards, own_actions = self.continuation
+        own = own_actions[:, :, 0]  # the agent's own choice: what its continuation makes first
+        rewards, actions = own_rewards, own_actions
+        if self.candidates > 1:
+            others = values.scatter(1, own, -float("inf")).topk(self.candidates - 1, dim=1).indices
+            other_rewards, other_actions = self.rollouts(others)
+            rewards, actions = torch.cat([own_rewards, other_rewards], 1), torch.cat([own_actions, other_actions], 1)
+        best = rewards.sum(2).argmax(1, keepdim=True)  # the first of equal returns: the agent's own where it ties
         self.changed_moves += int((best != 0).sum())
-        tensordict["action"] = candidates.gather(1, best).squeeze(1)
+        rows = torch.arange(len(best))
+        chosen_rewards, chosen_actions = rewards[rows, best[:, 0]], actions[rows, best[:, 0]]
+        tensordict["action"] = chosen_actions[:, 0]
+        more = chosen_actions.shape[1] > 1
+        self.continuation = (chosen_rewards[:, None, 1:], chosen_actions[:, None, 1:]) if more else None
         return tensordict
 
     def rollout_returns(self, candidates: torch.Tensor) -> torch.Tensor:
         """The return from now to the episode's end of each candidate ``[B, K]``, the greedy agent after it."""
-        branches = self.branches
-        branches.copy_episodes(self.episodes, self.candidates)
-        reward, done = branches.advance(candidates.reshape(-1))
-        returns = reward.squeeze(1)
+        return self.rollouts(candidates)[0].sum(2)
+
+    def rollouts(self, candidates: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The rewards and actions ``[B, K, L]`` from now to the episode's end (``L`` moves) of each
+        candidate ``[B, K]`` played in a copy of its episode, the greedy agent after it."""
+        batch, count = candidates.shape
+        if count not in self.branches:
+            self.branches[count] = self.branches_for(count * batch)
+        branches = self.branches[count]
+        branches.copy_episodes(self.episodes, count)
+        actions = [candidates.reshape(-1)]
+        reward, done = branches.advance(actions[0])
+        rewards = [reward.squeeze(1)]
         while not bool(done.all()):  # the episodes started together, so they all end at this step
-            reward, done = branches.advance(self.actor(branches.observe())["action"])
-            returns = returns + reward.squeeze(1)
-        return returns.reshape(-1, self.candidates)
+            actions.append(self.actor(branches.observe())["action"])
+            reward, done = branches.advance(actions[-1])
+            rewards.append(reward.squeeze(1))
+        return (torch.stack(rewards, 1).reshape(batch, count, -1), torch.stack(actions, 1).reshape(batch, count, -1))
