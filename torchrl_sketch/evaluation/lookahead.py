@@ -6,8 +6,8 @@ The agent redraws the validation sketches of its run (its config, precision and 
 greedily and once improved by its own rollouts (:class:`torchrl_sketch.training.lookahead.RolloutLookahead`:
 each move the best of its ``K`` top actions by Q, each followed by the agent to the episode's end).
 The gap between the two is what one exact step of policy iteration finds in the agent's returns;
-``dqn.demonstrations.source=lookahead`` trains on such episodes. The improved redraw costs ``K``
-times the rest of the episode per move: about ``75 * K`` greedy episodes' worth.
+``dqn.demonstrations.source=lookahead`` trains on such episodes. The improved redraw costs ``K - 1``
+rollouts to the episode's end per move: about ``75 * (K - 1)`` greedy episodes' worth.
 """
 
 from __future__ import annotations
