@@ -538,7 +538,7 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
         else:
             demos, measured = demonstrations(cfg, expert, actor, env, generator)
             log_metrics(logger, measured, 0)
-        if not demos_path.is_file():
+        if saved != [demos_path]:  # kept for a resume (a new run in an old directory replaces the old ones)
             save_demonstrations(demos_path, cfg, demos)
         if demo_share > 0:
             demo_buffer = make_replay_buffer(cfg, demos.numel(), device)
