@@ -9,7 +9,7 @@ from tensordict import TensorDict
 from torchrl_sketch.config import compose_config
 from torchrl_sketch.data import PAPER_CATEGORIES, build_references, load_category
 from torchrl_sketch.envs import SketchEnv
-from torchrl_sketch.evaluation import lookahead
+from torchrl_sketch.evaluation import label_fit, lookahead
 from torchrl_sketch.models import QNetwork, make_qvalue_actor
 from torchrl_sketch.runs import load_checkpoint
 from torchrl_sketch.train import resolve_checkpoint
@@ -148,6 +148,10 @@ def test_a_run_reuses_the_demonstrations_an_earlier_run_kept(tmp_path):
     kept = first / DEMONSTRATIONS
     episodes = load_checkpoint(kept)
     assert episodes["batch_size"] == [3, 16]
+    agent = first / "checkpoints/dqn_last.pt"
+    fit = label_fit.main([str(kept), str(agent), str(agent)])
+    assert fit["states"] == 48 and 0 < fit["to_teach"] < 48
+    assert fit["agents"][str(agent)] == {"taught": 0.0, "kept": 1.0}, "an agent measured against itself as start"
     logged = first / "logs/dqn/scalars/demonstrations/changed_moves.csv"
     run_dqn(compose_config("train", [*overrides, "resume=true", "dqn.max_total_strokes=512"]), first, None,
             resolve_checkpoint("checkpoints/classifier_paper13.pt"))

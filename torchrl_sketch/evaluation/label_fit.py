@@ -1,0 +1,70 @@
+"""How much of its demonstrations a training stage taught: agents' greedy moves against the labels.
+
+``python -m torchrl_sketch.evaluation.label_fit DEMONSTRATIONS START AGENT [AGENT ...]``
+
+``DEMONSTRATIONS`` is a Double-DQN run's ``checkpoints/demonstrations.pt``, ``START`` the network
+the run started from. The states where the label (``"expert_action"``) differs from START's own
+greedy move are the ones the stage has to teach: with ``dqn.demonstrations.source=lookahead`` the
+moves the rollouts changed. For each AGENT it prints the share of those states where its greedy move
+is the label, and the share of the other states where it still is. A stage that fails to lift the
+first share has not fitted its own training states, before any question of how it generalises to new
+sketches.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+
+from torchrl_sketch.models.qnet import OBSERVATION_KEYS, load_agent
+from torchrl_sketch.runs import load_checkpoint
+
+BATCH = 512
+
+
+@torch.no_grad()
+def greedy_moves(agent: str | Path, states: TensorDict) -> torch.Tensor:
+    """The greedy move ``[N]`` of ``agent`` (revisit mask followed) in each of ``states`` ``[N]``."""
+    actor = load_agent(agent, avoid_revisits=True).eval()
+    return torch.cat([actor(states[i:i + BATCH].clone())["action"] for i in range(0, len(states), BATCH)])
+
+
+def label_fit(demonstrations: str | Path, start: str | Path, agents: Sequence[str | Path]) -> dict:
+    """The share of labels each agent makes, on the states where ``start`` does not and on the rest."""
+    saved = load_checkpoint(demonstrations)
+    episodes = TensorDict(saved["episodes"], batch_size=saved["batch_size"]).reshape(-1)
+    states, labels = episodes.select(*OBSERVATION_KEYS, "action_mask"), episodes["expert_action"]
+    to_teach = greedy_moves(start, states) != labels
+    result = {"states": len(labels), "to_teach": int(to_teach.sum()), "agents": {}}
+    for agent in agents:
+        made = greedy_moves(agent, states) == labels
+        result["agents"][str(agent)] = {"taught": float(made[to_teach].float().mean()) if to_teach.any() else 1.0,
+                                        "kept": float(made[~to_teach].float().mean()) if (~to_teach).any() else 1.0}
+    return result
+
+
+def main(argv: Sequence[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(prog="python -m torchrl_sketch.evaluation.label_fit",
+                                     description=__doc__.split("\n\n")[0])
+    parser.add_argument("demonstrations", help="a Double-DQN run's checkpoints/demonstrations.pt")
+    parser.add_argument("start", help="the network that run started from (a pre-training or agent checkpoint)")
+    parser.add_argument("agents", nargs="+", help="agent checkpoints to compare (dqn_best.pt, dqn_last.pt, ...)")
+    parser.add_argument("--threads", type=int, help="torch threads (default: torch's)")
+    args = parser.parse_args(argv)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    result = label_fit(args.demonstrations, args.start, args.agents)
+    print(f"{result['states']} states, {result['to_teach']} to teach "
+          f"({100 * result['to_teach'] / result['states']:.1f}%: the label is not the start's move)\n"
+          "| agent | labels made where the start's move differs | labels still made elsewhere |\n|---|---|---|")
+    for agent, row in result["agents"].items():
+        print(f"| {agent} | {100 * row['taught']:.1f}% | {100 * row['kept']:.1f}% |")
+    return result
+
+
+if __name__ == "__main__":
+    main()
