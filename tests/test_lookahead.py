@@ -100,7 +100,7 @@ def test_lookahead_returns_are_exact_and_never_worse_than_the_agents(references)
     policy = improved(env)
     with torch.no_grad():
         values = actor(start.clone())["action_value"].masked_fill(~start["action_mask"], -float("inf"))
-        returns = policy.rollout_returns(values.topk(3, dim=1).indices)
+        returns = policy.rollouts(values.topk(3, dim=1).indices)[0].sum(2)
     assert torch.allclose(returns[:, 0], greedy_return, atol=1e-4)
     assert torch.equal(env.observe()["canvas"], start["canvas"]), "the episode itself is left where it was"
     # The rollout of the move made is kept as the agent's continuation from the next state: exactly

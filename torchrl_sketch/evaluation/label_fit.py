@@ -27,9 +27,10 @@ BATCH = 512
 
 
 @torch.no_grad()
-def greedy_moves(agent: str | Path, states: TensorDict) -> torch.Tensor:
-    """The greedy move ``[N]`` of ``agent`` (revisit mask followed) in each of ``states`` ``[N]``."""
-    actor = load_agent(agent, avoid_revisits=True).eval()
+def greedy_moves(agent: str | Path, states: TensorDict, avoid_revisits: bool) -> torch.Tensor:
+    """The greedy move ``[N]`` of ``agent`` in each of ``states`` ``[N]``, following the revisit mask
+    if the demonstrations' run did."""
+    actor = load_agent(agent, avoid_revisits=avoid_revisits)
     return torch.cat([actor(states[i:i + BATCH].clone())["action"] for i in range(0, len(states), BATCH)])
 
 
@@ -38,10 +39,11 @@ def label_fit(demonstrations: str | Path, start: str | Path, agents: Sequence[st
     saved = load_checkpoint(demonstrations)
     episodes = TensorDict(saved["episodes"], batch_size=saved["batch_size"]).reshape(-1)
     states, labels = episodes.select(*OBSERVATION_KEYS, "action_mask"), episodes["expert_action"]
-    to_teach = greedy_moves(start, states) != labels
+    avoid_revisits = bool(saved["config"]["model"]["avoid_revisits"])
+    to_teach = greedy_moves(start, states, avoid_revisits) != labels
     result = {"states": len(labels), "to_teach": int(to_teach.sum()), "agents": {}}
     for agent in agents:
-        made = greedy_moves(agent, states) == labels
+        made = greedy_moves(agent, states, avoid_revisits) == labels
         result["agents"][str(agent)] = {"taught": float(made[to_teach].float().mean()) if to_teach.any() else 1.0,
                                         "kept": float(made[~to_teach].float().mean()) if (~to_teach).any() else 1.0}
     return result

@@ -65,10 +65,6 @@ class RolloutLookahead(TensorDictModuleBase):
         self.continuation = (chosen_rewards[:, None, 1:], chosen_actions[:, None, 1:]) if more else None
         return tensordict
 
-    def rollout_returns(self, candidates: torch.Tensor) -> torch.Tensor:
-        """The return from now to the episode's end of each candidate ``[B, K]``, the greedy agent after it."""
-        return self.rollouts(candidates)[0].sum(2)
-
     def rollouts(self, candidates: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The rewards and actions ``[B, K, L]`` from now to the episode's end (``L`` moves) of each
         candidate ``[B, K]`` played in a copy of its episode, the greedy agent after it."""
