@@ -65,6 +65,14 @@ def test_demonstration_files_must_exist(tmp_path):
         compose_config("train", [f"dqn.demonstrations.files=[{missing}]"])
 
 
+def test_a_return_gain_threshold_needs_the_lookahead():
+    with pytest.raises(ConfigError, match=r"min_return_gain=1.0 with dqn.demonstrations.source=expert: .* expected source=lookahead"):
+        compose_config("train", ["dqn.demonstrations.min_return_gain=1.0"])
+    with pytest.raises(ConfigError, match=r"dqn.demonstrations.min_return_gain=-0.5: expected a return gain >= 0"):
+        compose_config("train", ["dqn.demonstrations.source=lookahead", "dqn.demonstrations.min_return_gain=-0.5"])
+    compose_config("train", ["dqn.demonstrations.source=lookahead", "dqn.demonstrations.min_return_gain=1.0"])
+
+
 def test_munchausen_needs_one_step_transitions_and_a_lower_clip():
     with pytest.raises(ConfigError, match=r"dqn.munchausen.alpha=0.9 with dqn.n_steps=3: .* expected dqn.n_steps=1"):
         compose_config("train", ["dqn.munchausen.alpha=0.9", "dqn.n_steps=3"])

@@ -13,7 +13,7 @@ from torchrl_sketch.evaluation import label_fit, lookahead
 from torchrl_sketch.models import QNetwork, make_qvalue_actor
 from torchrl_sketch.runs import load_checkpoint
 from torchrl_sketch.train import resolve_checkpoint
-from torchrl_sketch.training.dqn import DEMONSTRATIONS, run_dqn, uses_expert
+from torchrl_sketch.training.dqn import DEMONSTRATIONS, margin_labels, run_dqn, uses_expert
 from torchrl_sketch.training.lookahead import RolloutLookahead
 
 torch.set_num_threads(1)
@@ -117,6 +117,23 @@ def test_lookahead_returns_are_exact_and_never_worse_than_the_agents(references)
     assert (lookahead_return > greedy_return + 1e-3).any() and policy.changed_moves > 0
 
 
+def test_the_gains_of_the_moves_sum_to_the_improvement_of_the_episode(references):
+    """Each move records the agent's own choice and the return the move made gains over it: zero where
+    they agree, positive where the rollouts changed the move, and over an episode the gains add up to
+    its return minus the greedy agent's (the performance-difference identity)."""
+    actor = _greedy_actor()
+    greedy, _ = _episode(references, lambda env: actor)
+    lookahead, policy = _episode(references, lambda env: RolloutLookahead(actor, env, _branches_for(references), 3))
+    gains, changed = lookahead["lookahead_gain"], lookahead["action"] != lookahead["agent_action"]
+    assert int(changed.sum()) == policy.changed_moves > 0
+    assert (gains[~changed] == 0).all() and (gains[changed] > 0).all()
+    improvement = lookahead["next", "reward"].squeeze(-1).sum(1) - greedy["next", "reward"].squeeze(-1).sum(1)
+    assert torch.allclose(gains.sum(1), improvement, atol=1e-3)
+    with torch.no_grad():
+        own = actor(lookahead.select(*actor.in_keys).reshape(-1).clone())["action"].reshape(lookahead.shape)
+    assert torch.equal(own, lookahead["agent_action"]), "the agent's own choice in the states the episode visited"
+
+
 @pytest.mark.usefixtures("quickdraw_root")
 def test_double_dqn_learns_from_the_agents_improved_episodes(tmp_path):
     """``dqn.demonstrations.source=lookahead``: the smoke run's demonstrations are the starting agent's
@@ -134,6 +151,7 @@ def test_double_dqn_learns_from_the_agents_improved_episodes(tmp_path):
     assert result["sketches"] == len(PAPER_CATEGORIES)
     assert result["lookahead"]["return"] >= result["greedy"]["return"] - 1e-4
     assert 0 <= result["lookahead"]["changed_moves"] <= 1
+    assert 0 <= result["lookahead"]["decisive_moves"] <= 1 and 0 <= result["lookahead"]["decisive_gain"] <= 1
 
 
 @pytest.mark.usefixtures("quickdraw_root")
@@ -169,3 +187,41 @@ def test_a_run_reuses_the_demonstrations_an_earlier_run_kept(tmp_path):
     cfg = compose_config("train", [*overrides, "dqn.demonstrations.candidates=3", f"dqn.demonstrations.files=[{kept}]"])
     with pytest.raises(ValueError, match=rf"{kept}: its demonstrations were made with candidates=4, but this run has candidates=3"):
         run_dqn(cfg, tmp_path / "refused", None, resolve_checkpoint(cfg.stages.classifier))
+
+
+@pytest.mark.usefixtures("quickdraw_root")
+def test_a_return_gain_threshold_teaches_only_the_decisive_corrections(tmp_path):
+    """``dqn.demonstrations.min_return_gain``: the margin's label is the improved move where it gained at
+    least that much return over the agent's own, the agent's own elsewhere; ``label_fit`` counts the same
+    labels; a file from before the gains were recorded is refused for it and joined without it."""
+    overrides = ["+experiment=smoke", "dqn.demonstrations.share=0.25", "dqn.demonstrations.episodes=3",
+                 "dqn.demonstrations.source=lookahead", "dqn.demonstrations.candidates=3", "dqn.margin.weight=10"]
+    run_dqn(compose_config("train", overrides), tmp_path / "first", None,
+            resolve_checkpoint("checkpoints/classifier_paper13.pt"))
+    kept = tmp_path / "first" / DEMONSTRATIONS
+    saved = load_checkpoint(kept)
+    episodes = TensorDict(saved["episodes"], batch_size=saved["batch_size"])
+    gains = episodes["lookahead_gain"][episodes["lookahead_gain"] > 0]
+    assert len(gains) >= 2, "the smoke agent's rollouts change a few moves"
+    threshold = float(gains.median())
+    cfg = compose_config("train", [*overrides, f"dqn.demonstrations.min_return_gain={threshold}"])
+    labels = margin_labels(cfg, episodes)
+    decisive = episodes["lookahead_gain"] >= threshold
+    assert torch.equal(labels[decisive], episodes["action"][decisive])
+    assert torch.equal(labels[~decisive], episodes["agent_action"][~decisive])
+    assert 0 < int((labels != episodes["agent_action"]).sum()) < len(gains), "fewer corrections than the rollouts made"
+    start = str(tmp_path / "first/checkpoints/dqn_last.pt")
+    everything = label_fit.label_fit(kept, start, [start])
+    fewer = label_fit.label_fit(kept, start, [start], min_return_gain=threshold)
+    assert fewer["to_teach"] < everything["to_teach"]
+
+    old = tmp_path / "old.pt"
+    torch.save({**saved, "episodes": {k: v for k, v in saved["episodes"].items()
+                                      if k not in ("lookahead_gain", "agent_action")}}, old)
+    cfg = compose_config("train", [*overrides, f"dqn.demonstrations.min_return_gain={threshold}",
+                                   f"dqn.demonstrations.files=[{kept},{old}]"])
+    with pytest.raises(ValueError, match=rf"{old}: its episodes have no lookahead_gain"):
+        run_dqn(cfg, tmp_path / "refused", None, resolve_checkpoint(cfg.stages.classifier))
+    cfg = compose_config("train", [*overrides, f"dqn.demonstrations.files=[{kept},{old}]"])
+    run_dqn(cfg, tmp_path / "joined", None, resolve_checkpoint(cfg.stages.classifier))
+    assert load_checkpoint(tmp_path / "joined" / DEMONSTRATIONS)["batch_size"] == [6, 16]

@@ -245,6 +245,7 @@ class DemonstrationsConfig:
     source: DemonstrationSource = MISSING
     candidates: int = MISSING
     files: list[str] = MISSING
+    min_return_gain: float = MISSING
 
 
 @dataclass
@@ -601,7 +602,7 @@ def validate(cfg: DictConfig) -> DictConfig:
     refine_runs, source = OmegaConf.select(cfg, "pretrain.dagger.refine.runs"), OmegaConf.select(cfg, "pretrain.source")
     source = getattr(source, "value", source)
     if refine_runs and source is not None and source != PretrainSource.dagger.value:
-        errors.append(f"pretrain.dagger.refine.runs={refine_runs} refines a DAgger network, but pretrain.source={source}: "
+        errors.append(f"pretrain.dagger.refine.runs={refine_runs} refines a DAgger network, but pretrain.source={getattr(source, 'value', source)}: "
                       "expected pretrain.source=dagger or pretrain.dagger.refine.runs=0")
     shares = [OmegaConf.select(cfg, f"dqn.{group}.share") for group in ("demonstrations", "self_imitation")]
     if None not in shares and sum(shares) >= 1:
@@ -639,6 +640,13 @@ def validate(cfg: DictConfig) -> DictConfig:
     clip = OmegaConf.select(cfg, "dqn.munchausen.clip")
     if clip is not None and clip > 0:
         errors.append(f"dqn.munchausen.clip={clip}: it is the lower clip of tau * log pi <= 0, so expected a number <= 0")
+    min_return_gain = OmegaConf.select(cfg, "dqn.demonstrations.min_return_gain")
+    if min_return_gain is not None and min_return_gain < 0:
+        errors.append(f"dqn.demonstrations.min_return_gain={min_return_gain}: expected a return gain >= 0")
+    source = OmegaConf.select(cfg, "dqn.demonstrations.source")
+    if min_return_gain and source is not None and source != DemonstrationSource.lookahead:
+        errors.append(f"dqn.demonstrations.min_return_gain={min_return_gain} with dqn.demonstrations.source={getattr(source, 'value', source)}: "
+                      "only the lookahead's moves have a return gain, so expected source=lookahead or min_return_gain=0")
     for index, file in enumerate(OmegaConf.select(cfg, "dqn.demonstrations.files") or []):
         if not Path(file).is_file():
             errors.append(f"dqn.demonstrations.files[{index}]={file!r}: no such file; expected the "

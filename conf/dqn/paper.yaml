@@ -37,6 +37,8 @@ demonstrations:
   files: []                 # checkpoints/demonstrations.pt of earlier runs (every run keeps its own there), joined
                             # and used instead of new episodes (episodes, source's cost skipped); they must share
                             # this run's data, model, env and source settings
+  min_return_gain: 0.0      # lookahead only: the margin teaches the moves whose rollouts gained at least this much
+                            # return over the agent's own choice; elsewhere its label is the agent's own move
 calibration:                # before TD: every Q-value of a state shifted by one fitted offset (ranking kept),
   enabled: false            # so that Q(s, a) matches a Monte-Carlo return:
   source: expert            # expert: the expert's, for its action on its demonstrations; agent: the greedy

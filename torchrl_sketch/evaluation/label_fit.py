@@ -5,7 +5,8 @@
 ``DEMONSTRATIONS`` is a Double-DQN run's ``checkpoints/demonstrations.pt``, ``START`` the network
 the run started from. The states where the label (``"expert_action"``) differs from START's own
 greedy move are the ones the stage has to teach: with ``dqn.demonstrations.source=lookahead`` the
-moves the rollouts changed. For each AGENT it prints the share of those states where its greedy move
+moves the rollouts changed (with ``--min-return-gain``, only those that gained at least that much
+return: :func:`~torchrl_sketch.training.lookahead.decisive_labels`). For each AGENT it prints the share of those states where its greedy move
 is the label, and the share of the other states where it still is. A stage that fails to lift the
 first share has not fitted its own training states, before any question of how it generalises to new
 sketches.
@@ -22,6 +23,7 @@ from tensordict import TensorDict
 
 from torchrl_sketch.models.qnet import OBSERVATION_KEYS, load_agent
 from torchrl_sketch.runs import load_checkpoint
+from torchrl_sketch.training.lookahead import decisive_labels
 
 BATCH = 512
 
@@ -34,11 +36,16 @@ def greedy_moves(agent: str | Path, states: TensorDict, avoid_revisits: bool) ->
     return torch.cat([actor(states[i:i + BATCH].clone())["action"] for i in range(0, len(states), BATCH)])
 
 
-def label_fit(demonstrations: str | Path, start: str | Path, agents: Sequence[str | Path]) -> dict:
+def label_fit(demonstrations: str | Path, start: str | Path, agents: Sequence[str | Path],
+              min_return_gain: float = 0.0) -> dict:
     """The share of labels each agent makes, on the states where ``start`` does not and on the rest."""
     saved = load_checkpoint(demonstrations)
     episodes = TensorDict(saved["episodes"], batch_size=saved["batch_size"]).reshape(-1)
-    states, labels = episodes.select(*OBSERVATION_KEYS, "action_mask"), episodes["expert_action"]
+    if min_return_gain > 0 and "lookahead_gain" not in episodes:
+        raise ValueError(f"{demonstrations}: its episodes have no lookahead_gain, so --min-return-gain cannot "
+                         "apply; expected the demonstrations of a newer source=lookahead run")
+    labels = decisive_labels(episodes, min_return_gain) if min_return_gain > 0 else episodes["expert_action"]
+    states = episodes.select(*OBSERVATION_KEYS, "action_mask")
     avoid_revisits = bool(saved["config"]["model"]["avoid_revisits"])
     to_teach = greedy_moves(start, states, avoid_revisits) != labels
     result = {"states": len(labels), "to_teach": int(to_teach.sum()), "agents": {}}
@@ -55,11 +62,13 @@ def main(argv: Sequence[str] | None = None) -> dict:
     parser.add_argument("demonstrations", help="a Double-DQN run's checkpoints/demonstrations.pt")
     parser.add_argument("start", help="the network that run started from (a pre-training or agent checkpoint)")
     parser.add_argument("agents", nargs="+", help="agent checkpoints to compare (dqn_best.pt, dqn_last.pt, ...)")
+    parser.add_argument("--min-return-gain", type=float, default=0.0,
+                        help="label only the lookahead's moves that gained at least this much return (default 0: all)")
     parser.add_argument("--threads", type=int, help="torch threads (default: torch's)")
     args = parser.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
-    result = label_fit(args.demonstrations, args.start, args.agents)
+    result = label_fit(args.demonstrations, args.start, args.agents, args.min_return_gain)
     print(f"{result['states']} states, {result['to_teach']} to teach "
           f"({100 * result['to_teach'] / result['states']:.1f}%: the label is not the start's move)\n"
           "| agent | labels made where the start's move differs | labels still made elsewhere |\n|---|---|---|")

@@ -7,7 +7,9 @@ greedily and once improved by its own rollouts (:class:`torchrl_sketch.training.
 each move the best of its ``K`` top actions by Q, each followed by the agent to the episode's end).
 The gap between the two is what one exact step of policy iteration finds in the agent's returns;
 ``dqn.demonstrations.source=lookahead`` trains on such episodes. The improved redraw costs ``K - 1``
-rollouts to the episode's end per move: about ``75 * (K - 1)`` greedy episodes' worth.
+rollouts to the episode's end per move: about ``75 * (K - 1)`` greedy episodes' worth. It also says
+how much of the improvement the changed moves that gained at least ``--min-return-gain`` of return
+hold (the moves ``dqn.demonstrations.min_return_gain`` would teach).
 """
 
 from __future__ import annotations
@@ -34,9 +36,11 @@ def summary(episodes: Episodes) -> dict[str, float]:
             "return": float(episodes.total_reward.mean())}
 
 
-def lookahead_gain(agent_path, candidates: int = 4, per_category: int | None = None) -> dict[str, dict]:
+def lookahead_gain(agent_path, candidates: int = 4, per_category: int | None = None,
+                   min_return_gain: float = 1.0) -> dict[str, dict]:
     """The greedy and the improved redraws of the run's validation sketches: each a :func:`summary`,
-    the improved one with its share of changed moves and its seconds."""
+    the improved one with its share of changed moves, the share of those that gained at least
+    ``min_return_gain`` and their share of all the return gained, and its seconds."""
     checkpoint = load_checkpoint(agent_path)
     cfg = OmegaConf.create(checkpoint["config"])
     actor = load_agent(agent_path, bf16=use_bf16(cfg), avoid_revisits=bool(checkpoint.get("avoid_revisits", False)))
@@ -53,8 +57,12 @@ def lookahead_gain(agent_path, candidates: int = 4, per_category: int | None = N
     started = time.perf_counter()
     improved = run_episodes(episodes, policy)
     seconds = time.perf_counter() - started
+    gains = torch.cat(policy.changed_gains)
+    decisive = gains >= min_return_gain
     return {"greedy": summary(greedy),
             "lookahead": {**summary(improved), "changed_moves": policy.changed_moves / (len(references) * strokes),
+                          "decisive_moves": float(decisive.float().mean()) if len(gains) else 0.0,
+                          "decisive_gain": float(gains[decisive].sum() / gains.sum()) if len(gains) else 0.0,
                           "seconds": seconds},
             "sketches": len(references)}
 
@@ -66,17 +74,21 @@ def main(argv: Sequence[str] | None = None) -> dict:
                                       "dqn_best.pt or dqn_last.pt, checkpoints/agent_dqn.pt)")
     parser.add_argument("--candidates", type=int, default=4, help="top actions by Q tried at every move (default 4)")
     parser.add_argument("--per-category", type=int, help="validation sketches per category (default: the run's own)")
+    parser.add_argument("--min-return-gain", type=float, default=1.0,
+                        help="report the changed moves that gained at least this much return (default 1)")
     parser.add_argument("--threads", type=int, help="torch threads (default: torch's)")
     args = parser.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
-    result = lookahead_gain(args.agent, args.candidates, args.per_category)
+    result = lookahead_gain(args.agent, args.candidates, args.per_category, args.min_return_gain)
     greedy, improved = result["greedy"], result["lookahead"]
     print(f"{result['sketches']} validation sketches, {args.candidates} candidates per move\n"
           "| policy | similarity | unfinished | return |\n|---|---|---|---|")
     for name, row in (("greedy agent", greedy), ("agent improved by its rollouts", improved)):
         print(f"| {name} | {100 * row['similarity']:.2f} | {100 * row['unfinished']:.1f}% | {row['return']:.2f} |")
-    print(f"moves changed: {100 * improved['changed_moves']:.1f}%, {improved['seconds']:.0f} s")
+    print(f"moves changed: {100 * improved['changed_moves']:.1f}%, {improved['seconds']:.0f} s; "
+          f"{100 * improved['decisive_moves']:.1f}% of them gained at least {args.min_return_gain:g} of return "
+          f"and hold {100 * improved['decisive_gain']:.1f}% of all it gained")
     return result
 
 

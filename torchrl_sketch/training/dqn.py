@@ -77,7 +77,7 @@ from torchrl_sketch.training.dqfd import (
     monte_carlo_returns,
 )
 from torchrl_sketch.training.expert import EXPERT_IN_KEYS, SketchExpert, expert_policy
-from torchrl_sketch.training.lookahead import RolloutLookahead
+from torchrl_sketch.training.lookahead import RolloutLookahead, decisive_labels
 
 CHECKPOINT = "checkpoints/dqn_last.pt"
 BEST_CHECKPOINT = "checkpoints/dqn_best.pt"
@@ -426,6 +426,13 @@ def demonstrations(cfg: DictConfig, expert: SketchExpert | None, actor, env: Ske
                       "demonstrations/seconds": time.perf_counter() - started}
 
 
+def margin_labels(cfg: DictConfig, demos: TensorDict) -> torch.Tensor:
+    """The actions the margin teaches on the demonstrations: the action made, or with
+    ``dqn.demonstrations.min_return_gain`` the lookahead's :func:`~torchrl_sketch.training.lookahead.decisive_labels`."""
+    min_gain = float(cfg.dqn.demonstrations.min_return_gain)
+    return decisive_labels(demos, min_gain) if min_gain > 0 else demos["expert_action"]
+
+
 def episode_settings(config: dict) -> dict:
     """What a run's demonstration episodes depend on, from its resolved ``config``: runs that agree on it
     can share their ``demonstrations.pt`` (the seed only picks which sketches are drawn)."""
@@ -445,6 +452,7 @@ def load_demonstrations(cfg: DictConfig, paths: list[Path], device: torch.device
     """The demonstration episodes saved by earlier runs (:func:`save_demonstrations`), joined; each file
     must have been made with this run's :func:`episode_settings`."""
     mine, parts = episode_settings(to_container(cfg)), []
+    needs_gains = float(cfg.dqn.demonstrations.min_return_gain) > 0
     for path in paths:
         state = load_checkpoint(path, device)
         theirs = episode_settings(state["config"])
@@ -452,8 +460,12 @@ def load_demonstrations(cfg: DictConfig, paths: list[Path], device: torch.device
             if theirs[key] != mine[key]:
                 raise ValueError(f"{path}: its demonstrations were made with {key}={theirs[key]}, but this run has "
                                  f"{key}={mine[key]}; expected the same (dqn.demonstrations.files)")
+        if needs_gains and "lookahead_gain" not in state["episodes"]:
+            raise ValueError(f"{path}: its episodes have no lookahead_gain (made before the lookahead recorded it), "
+                             "but dqn.demonstrations.min_return_gain needs it; expected a newer file or min_return_gain=0")
         parts.append(TensorDict(state["episodes"], batch_size=state["batch_size"], device=device))
-    return torch.cat(parts)
+    shared = set.intersection(*(set(part.keys(include_nested=True, leaves_only=True)) for part in parts))
+    return torch.cat([part.select(*shared) for part in parts])  # older files lack the lookahead's gain
 
 
 def greedy_episodes(cfg: DictConfig, actor, env: SketchEnv, generator: torch.Generator) -> TensorDict:
@@ -540,6 +552,7 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
             log_metrics(logger, measured, 0)
         if saved != [demos_path]:  # kept for a resume (a new run in an old directory replaces the old ones)
             save_demonstrations(demos_path, cfg, demos)
+        demos["expert_action"] = margin_labels(cfg, demos)
         if demo_share > 0:
             demo_buffer = make_replay_buffer(cfg, demos.numel(), device)
             demo_buffer.extend(demos)

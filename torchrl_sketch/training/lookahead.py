@@ -3,7 +3,11 @@
 At every move the greedy agent's ``candidates`` best actions by Q (the revisit mask applied) are each
 tried in a copy of the episode, and the copy is then drawn to the episode's end by the greedy agent
 itself. The action whose copy scores the highest return (the sum of the training environment's
-rewards from that move on) is made; ties go to the agent's own choice. The environment is
+rewards from that move on) is made; ties go to the agent's own choice. Each move also records the
+agent's own choice (``"agent_action"``) and how much return the move made gains over it
+(``"lookahead_gain"``, 0 where they agree): along an improved episode these gains sum to exactly
+its return minus the agent's own from the same start (the performance-difference identity of an
+undiscounted, deterministic episode), so they say which corrections hold the improvement. The environment is
 deterministic and so is the greedy agent, so every return is exact: the improved policy is at least
 as good as the agent from every state it visits (the policy improvement theorem; Bertsekas'
 rollout algorithm; as the expert of Expert Iteration, Anthony et al. 2017). Its episodes, with the
@@ -29,18 +33,18 @@ class RolloutLookahead(TensorDictModuleBase):
     where candidates are played out. ``actor`` is a greedy ``QValueActor`` whose argmax follows
     ``"action_mask"``; it is called in eval mode and not trained here. The rollout of the move made
     is the agent's own continuation from the next state, so it is kept as the next move's own
-    candidate and only the other ``candidates - 1`` are played out. Counts the moves where the
-    improved choice differs from the agent's in :attr:`changed_moves`.
+    candidate and only the other ``candidates - 1`` are played out. Keeps the return gained by each
+    move where the improved choice differs from the agent's in :attr:`changed_gains`.
     """
 
     def __init__(self, actor, episodes: SketchEnv, branches_for: Callable[[int], SketchEnv], candidates: int) -> None:
         super().__init__()
         if candidates < 1:
             raise ValueError(f"candidates must be >= 1, got {candidates}")
-        self.in_keys, self.out_keys = list(actor.in_keys), ["action"]
+        self.in_keys, self.out_keys = list(actor.in_keys), ["action", "agent_action", "lookahead_gain"]
         self.actor, self.episodes, self.candidates = actor, episodes, int(candidates)
         self.branches_for, self.branches = branches_for, {}
-        self.changed_moves = 0
+        self.changed_gains: list[torch.Tensor] = []
         self.continuation = None  # (rewards, actions) [B, 1, L] of the agent from the current state on
 
     @torch.no_grad()
@@ -57,13 +61,20 @@ class RolloutLookahead(TensorDictModuleBase):
             other_rewards, other_actions = self.rollouts(others)
             rewards, actions = torch.cat([own_rewards, other_rewards], 1), torch.cat([own_actions, other_actions], 1)
         best = rewards.sum(2).argmax(1, keepdim=True)  # the first of equal returns: the agent's own where it ties
-        self.changed_moves += int((best != 0).sum())
         rows = torch.arange(len(best))
         chosen_rewards, chosen_actions = rewards[rows, best[:, 0]], actions[rows, best[:, 0]]
-        tensordict["action"] = chosen_actions[:, 0]
+        gain = chosen_rewards.sum(1) - own_rewards[:, 0].sum(1)
+        self.changed_gains.append(gain[best[:, 0] != 0].cpu())
+        tensordict["action"], tensordict["agent_action"] = chosen_actions[:, 0], own[:, 0]
+        tensordict["lookahead_gain"] = gain
         more = chosen_actions.shape[1] > 1
         self.continuation = (chosen_rewards[:, None, 1:], chosen_actions[:, None, 1:]) if more else None
         return tensordict
+
+    @property
+    def changed_moves(self) -> int:
+        """How many moves the improved choice changed."""
+        return sum(len(gains) for gains in self.changed_gains)
 
     def rollouts(self, candidates: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The rewards and actions ``[B, K, L]`` from now to the episode's end (``L`` moves) of each
@@ -81,3 +92,10 @@ class RolloutLookahead(TensorDictModuleBase):
             reward, done = branches.advance(actions[-1])
             rewards.append(reward.squeeze(1))
         return (torch.stack(rewards, 1).reshape(batch, count, -1), torch.stack(actions, 1).reshape(batch, count, -1))
+
+
+def decisive_labels(episodes: TensorDictBase, min_return_gain: float) -> torch.Tensor:
+    """The moves of improved ``episodes`` where they gained at least ``min_return_gain`` of return over
+    the agent's own choice, and the agent's own choice elsewhere: the corrections that hold the
+    improvement, without the many that gain next to nothing."""
+    return torch.where(episodes["lookahead_gain"] >= min_return_gain, episodes["action"], episodes["agent_action"])
