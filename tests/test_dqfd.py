@@ -437,6 +437,39 @@ def test_state_value_enters_the_td_error_and_leaves_the_greedy_action_alone(sket
     assert torch.equal(actor(td.clone())["action"], q.argmax(-1))
 
 
+def test_the_anchor_holds_q_values_to_the_stages_start(sketches):
+    """``anchor_weight``: zero while the network is its start; after the network moves, the term is
+    ``loss(Q, Q_start)`` over every action by hand, a step on it alone brings Q back toward the start,
+    and a resumed loss module holds the same start."""
+    references, _ = sketches
+    env, qnet, actor = _env_and_actor(references, 4, 30)
+    loss_module = DQfDLoss(actor, gamma=0.9, n_steps=1, margin=0.8, loss_function="l2", action_space=env.action_spec,
+                           td_weight=0.0, anchor_weight=3.0)
+    td = env.reset()
+    td["action"] = torch.tensor([3, 130, 200, 60])
+    td = env.step(td)
+    loss_module.set_anchor()
+    assert loss_module(td)["loss_anchor"].item() == 0.0
+    with torch.no_grad():
+        start = actor(td.clone())["action_value"]
+        qnet.output_network[-1].bias.add_(torch.linspace(-1.0, 1.0, start.shape[-1]))
+        moved = actor(td.clone())["action_value"]
+    out = loss_module(td)
+    assert out["loss_anchor"].item() == pytest.approx((moved - start).square().mean().item(), rel=1e-4)
+    assert out["loss"].item() == pytest.approx(3.0 * out["loss_anchor"].item(), rel=1e-4)
+    resumed = DQfDLoss(actor, gamma=0.9, n_steps=1, margin=0.8, loss_function="l2", action_space=env.action_spec,
+                       td_weight=0.0, anchor_weight=3.0)
+    resumed.load_state_dict(loss_module.state_dict())
+    assert resumed(td)["loss_anchor"].item() == pytest.approx(out["loss_anchor"].item(), rel=1e-6)
+    out["loss"].backward()
+    with torch.no_grad():
+        for p in loss_module.parameters():
+            if p.grad is not None:
+                p.sub_(1e-2 * p.grad)
+        after = actor(td.clone())["action_value"]
+    assert (after - start).square().mean() < (moved - start).square().mean()
+
+
 def test_fitting_the_state_value_brings_v_plus_q_to_the_returns(sketches):
     references, _ = sketches
     env, qnet, actor = _env_and_actor(references, 8, 20)

@@ -13,7 +13,12 @@ from torchrl_sketch.evaluation import label_fit, lookahead
 from torchrl_sketch.models import QNetwork, make_qvalue_actor
 from torchrl_sketch.runs import load_checkpoint
 from torchrl_sketch.train import resolve_checkpoint
-from torchrl_sketch.training.dqn import DEMONSTRATIONS, margin_labels, run_dqn, uses_expert
+from torchrl_sketch.training.dqn import (
+    DEMONSTRATIONS,
+    margin_labels,
+    run_dqn,
+    uses_expert,
+)
 from torchrl_sketch.training.lookahead import RolloutLookahead
 
 torch.set_num_threads(1)

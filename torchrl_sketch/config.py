@@ -318,6 +318,7 @@ class DQNConfig:
     warmup_frames: int = MISSING
     loss_function: LossFunction = MISSING
     td_weight: float = MISSING
+    anchor_weight: float = MISSING
     trained_layers: TrainedLayers = MISSING
     updates_per_batch: int = MISSING
     n_steps: int = MISSING
@@ -564,7 +565,7 @@ POSITIVE = (
     "jobs.keep",
 )
 NON_NEGATIVE = (
-    "data.margin", "dqn.warmup_frames", "dqn.td_weight", "dqn.state_value.fit_steps", "dqn.margin.weight", "dqn.margin.agent_weight",
+    "data.margin", "dqn.warmup_frames", "dqn.td_weight", "dqn.anchor_weight", "dqn.state_value.fit_steps", "dqn.margin.weight", "dqn.margin.agent_weight",
     "dqn.margin.agent_weight_end", "dqn.margin.margin", "dqn.calibration.ridge", "dqn.prioritized.alpha",
     "dqn.self_imitation.weight", "dqn.guide.horizon", "dqn.guide.horizon_end", "env.step_penalty", "env.pixel_strokes", "dqn.pixel_strokes", "collector.init_random_frames",
     "collector.num_workers", "classifier.train.weight_decay", "classifier.augment.max_shift",

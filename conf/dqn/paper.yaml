@@ -14,6 +14,8 @@ target_update: 10000        # hard target update every 10e3 strokes (environment
 warmup_frames: 0            # transitions collected before the first update (the paper gives none)
 loss_function: l2           # mean squared TD error
 td_weight: 1.0              # weight of the TD error in the loss (the paper: TD alone)
+anchor_weight: 0.0          # weight of a loss holding every Q-value of the sampled states to the stage's start
+                            # network (after calibration), so that what the stage teaches moves little else
 trained_layers: all         # layers the stage updates: all | fc (convolutions frozen) | head (the last layer alone)
 updates_per_batch: 128      # gradient updates per collector batch: one update per collected transition
 checkpoint_interval: 2000   # gradient updates between atomic checkpoints

@@ -37,7 +37,11 @@ supervised signal during TD learning:
   per-state amount (how much ink is left, how the episode will go); through one network that error
   is learnt by all 242 outputs at once and re-ranks actions on the way. ``V`` has its own weights
   and learning rate and absorbs it, so the Q-network's outputs move where one action's return
-  differs from another's. ``V`` never changes the argmax, so the agent is the Q-network alone.
+  differs from another's. ``V`` never changes the argmax, so the agent is the Q-network alone;
+* the anchor (``dqn.anchor_weight``): ``loss(Q(s, .), Q_0(s, .))`` over every action of every sampled
+  state, ``Q_0`` the network as the stage began (after calibration): a stage that teaches a few
+  corrections (the lookahead's decisive moves) otherwise moves the Q-values of every other state too,
+  and a fine-tuning on the network's own moves alone loses as much as one on the corrections.
 """
 
 from __future__ import annotations
@@ -46,6 +50,7 @@ import copy
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictParams
 from torch import nn
 from torchrl.envs.utils import step_mdp
 from torchrl.objectives import DQNLoss
@@ -69,7 +74,7 @@ class DQfDLoss(DQNLoss):
     ``munchausen=(alpha, tau, clip)`` the target is Munchausen-DQN's (module docstring; one-step
     transitions with the current state's ``"action_mask"``). Returns
     ``"loss"`` (what to minimise), ``"loss_td"`` (before ``td_weight``), ``"loss_margin"``,
-    ``"loss_self_imitation"``, ``"self_imitation_active"`` (the share of self-imitation rows whose
+    ``"loss_self_imitation"``, ``"loss_anchor"`` (the anchor term before ``anchor_weight``), ``"self_imitation_active"`` (the share of self-imitation rows whose
     return lies above their Q-value) and ``"munchausen_bonus"`` (the bonus's batch mean), and writes
     each sample's ``|TD error|`` into the input as ``"td_error"``, the priority it goes back to the
     buffer with.
@@ -77,7 +82,8 @@ class DQfDLoss(DQNLoss):
 
     def __init__(self, value_network, *, gamma: float, n_steps: int, margin: float, loss_function: str,
                  action_space, td_weight: float, state_value: StateValue | None = None,
-                 mask_next_actions: bool = False, munchausen: tuple[float, float, float] | None = None) -> None:
+                 mask_next_actions: bool = False, munchausen: tuple[float, float, float] | None = None,
+                 anchor_weight: float = 0.0) -> None:
         super().__init__(value_network, loss_function=loss_function, delay_value=True, double_dqn=True,
                          action_space=action_space)
         self.bootstrap_discount = float(gamma) ** int(n_steps)
@@ -87,6 +93,15 @@ class DQfDLoss(DQNLoss):
         self.munchausen = None if munchausen is None else tuple(float(value) for value in munchausen)
         self.state_value = state_value
         self.target_state_value = None if state_value is None else copy.deepcopy(state_value).requires_grad_(False)
+        self.anchor_weight = float(anchor_weight)
+        if self.anchor_weight > 0:  # a buffer copy, so a checkpoint keeps it and a resume restores it
+            self.anchor_params = TensorDictParams(self.value_network_params.data.clone(), no_convert=True)
+
+    @torch.no_grad()
+    def set_anchor(self) -> None:
+        """Hold the anchor term to the network as it is now (the stage's start, after calibration)."""
+        if self.anchor_weight > 0:
+            self.anchor_params.update_(self.value_network_params.data)
 
     @torch.no_grad()
     def sync_state_value(self) -> None:
@@ -141,6 +156,12 @@ class DQfDLoss(DQNLoss):
             margin = (weights * large_margin_terms(q_values, tensordict.get("expert_action"), self.margin)).mean()
             out["loss_margin"] = margin.detach()
             loss = loss + margin
+        if self.anchor_weight > 0:
+            with torch.no_grad(), self.anchor_params.to_module(self.value_network, preserve_module_state=False):
+                start_q = self.value_network(tensordict.select(*OBSERVATION_KEYS).clone(False)).get("action_value")
+            anchor = distance_loss(q_values, start_q.to(q_values.dtype), self.loss_function).mean()
+            out["loss_anchor"] = anchor.detach()
+            loss = loss + self.anchor_weight * anchor
         bound_weight = tensordict.get("return_bound_weight", None)
         if bound_weight is not None:
             lift = distance_loss(chosen, torch.maximum(tensordict.get("return_bound"), chosen.detach()),

@@ -188,7 +188,7 @@ def make_loss(cfg: DictConfig, actor, action_spec) -> DQNLoss:
     dqn = cfg.dqn
     plain = (dqn.n_steps == 1 and not uses_margin(cfg) and dqn.td_weight == 1 and not dqn.state_value.enabled
              and not cfg.model.avoid_revisits and not dqn.prioritized.enabled and dqn.self_imitation.share == 0
-             and dqn.munchausen.alpha == 0)
+             and dqn.munchausen.alpha == 0 and dqn.anchor_weight == 0)
     if plain:
         loss = DQNLoss(actor, loss_function=dqn.loss_function.value, delay_value=True, double_dqn=True,
                        action_space=action_spec)
@@ -200,7 +200,7 @@ def make_loss(cfg: DictConfig, actor, action_spec) -> DQNLoss:
                     loss_function=dqn.loss_function.value, action_space=action_spec, td_weight=dqn.td_weight,
                     state_value=state_value, mask_next_actions=bool(cfg.model.avoid_revisits),
                     munchausen=(dqn.munchausen.alpha, dqn.munchausen.tau, dqn.munchausen.clip)
-                    if dqn.munchausen.alpha > 0 else None)
+                    if dqn.munchausen.alpha > 0 else None, anchor_weight=dqn.anchor_weight)
 
 
 def freeze_untrained_layers(qnet: QNetwork, trained_layers: TrainedLayers) -> None:
@@ -587,6 +587,8 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
                 agent_episodes = greedy_episodes(cfg, actor, env, generator)
             log_metrics(logger, fit_state_value_to_returns(cfg, loss_module, value_actor, agent_episodes, demos,
                                                            generator), 0)
+        if isinstance(loss_module, DQfDLoss):
+            loss_module.set_anchor()
         sync_targets()
     eval_references = evaluation_references(cfg, int(dqn.eval.sketches_per_category)).to(device)
 
