@@ -603,7 +603,7 @@ def validate(cfg: DictConfig) -> DictConfig:
     refine_runs, source = OmegaConf.select(cfg, "pretrain.dagger.refine.runs"), OmegaConf.select(cfg, "pretrain.source")
     source = getattr(source, "value", source)
     if refine_runs and source is not None and source != PretrainSource.dagger.value:
-        errors.append(f"pretrain.dagger.refine.runs={refine_runs} refines a DAgger network, but pretrain.source={getattr(source, 'value', source)}: "
+        errors.append(f"pretrain.dagger.refine.runs={refine_runs} refines a DAgger network, but pretrain.source={source}: "
                       "expected pretrain.source=dagger or pretrain.dagger.refine.runs=0")
     shares = [OmegaConf.select(cfg, f"dqn.{group}.share") for group in ("demonstrations", "self_imitation")]
     if None not in shares and sum(shares) >= 1:
@@ -646,8 +646,9 @@ def validate(cfg: DictConfig) -> DictConfig:
         errors.append(f"dqn.demonstrations.min_return_gain={min_return_gain}: expected a return gain >= 0")
     source = OmegaConf.select(cfg, "dqn.demonstrations.source")
     if min_return_gain and source is not None and source != DemonstrationSource.lookahead:
-        errors.append(f"dqn.demonstrations.min_return_gain={min_return_gain} with dqn.demonstrations.source={getattr(source, 'value', source)}: "
-                      "only the lookahead's moves have a return gain, so expected source=lookahead or min_return_gain=0")
+        errors.append(f"dqn.demonstrations.min_return_gain={min_return_gain} with dqn.demonstrations.source="
+                      f"{getattr(source, 'value', source)}: only the lookahead's moves have a return gain, so expected "
+                      "source=lookahead or min_return_gain=0")
     for index, file in enumerate(OmegaConf.select(cfg, "dqn.demonstrations.files") or []):
         if not Path(file).is_file():
             errors.append(f"dqn.demonstrations.files[{index}]={file!r}: no such file; expected the "

@@ -6,10 +6,10 @@
 the run started from. The states where the label (``"expert_action"``) differs from START's own
 greedy move are the ones the stage has to teach: with ``dqn.demonstrations.source=lookahead`` the
 moves the rollouts changed (with ``--min-return-gain``, only those that gained at least that much
-return: :func:`~torchrl_sketch.training.lookahead.decisive_labels`). For each AGENT it prints the share of those states where its greedy move
-is the label, and the share of the other states where it still is. A stage that fails to lift the
-first share has not fitted its own training states, before any question of how it generalises to new
-sketches.
+return: :func:`~torchrl_sketch.training.lookahead.decisive_labels`). For each AGENT it prints the
+share of those states where its greedy move is the label, and the share of the other states where
+it still is. A stage that fails to lift the first share has not fitted its own training states,
+before any question of how it generalises to new sketches.
 """
 
 from __future__ import annotations

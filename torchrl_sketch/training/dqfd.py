@@ -74,10 +74,10 @@ class DQfDLoss(DQNLoss):
     ``munchausen=(alpha, tau, clip)`` the target is Munchausen-DQN's (module docstring; one-step
     transitions with the current state's ``"action_mask"``). Returns
     ``"loss"`` (what to minimise), ``"loss_td"`` (before ``td_weight``), ``"loss_margin"``,
-    ``"loss_self_imitation"``, ``"loss_anchor"`` (the anchor term before ``anchor_weight``), ``"self_imitation_active"`` (the share of self-imitation rows whose
-    return lies above their Q-value) and ``"munchausen_bonus"`` (the bonus's batch mean), and writes
-    each sample's ``|TD error|`` into the input as ``"td_error"``, the priority it goes back to the
-    buffer with.
+    ``"loss_self_imitation"``, ``"loss_anchor"`` (the anchor term before ``anchor_weight``),
+    ``"self_imitation_active"`` (the share of self-imitation rows whose return lies above their
+    Q-value) and ``"munchausen_bonus"`` (the bonus's batch mean), and writes each sample's
+    ``|TD error|`` into the input as ``"td_error"``, the priority it goes back to the buffer with.
     """
 
     def __init__(self, value_network, *, gamma: float, n_steps: int, margin: float, loss_function: str,
