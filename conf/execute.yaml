@@ -18,8 +18,9 @@ sketch:
   category: wine bottle   # a Quick, Draw! category under data.root
   index: 0                # drawing index in the category file (file order), or entry of an ndjson sketch.file
   file: null              # the user's own sketch: .ndjson, .svg, .png, .jpg (relative to the working directory)
-policy: agent             # waypoint source: agent = the greedy trained agent; expert = the closed-loop expert
+policy: agent             # waypoint source: agent = the trained agent; expert = the closed-loop expert
 checkpoint: checkpoints/agent_dqn.pt   # the agent (relative to the repository root)
+lookahead_candidates: 1   # 1: the agent moves greedily (argmax Q); K > 1: each move the best of its top K by rollouts
 max_moves: 150            # the agent's total_strokes (Table 2 / SketchEnv)
 waypoints: null           # a waypoints.json file replaces sketch + policy
 seed: 0                   # the environment's seed (the greedy agent itself is deterministic)

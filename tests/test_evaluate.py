@@ -183,6 +183,26 @@ def replay(references: TensorDict, waypoints: np.ndarray) -> torch.Tensor:
     return canvas.unpack_canvas(td["canvas"][0])
 
 
+def test_a_planning_agent_is_scored_on_the_drawings_it_makes(inputs, official_root, tmp_path):
+    """``eval.lookahead_candidates=2``: the table and metrics.json say the agent planned, and its waypoint
+    files replay to the similarities reported (a 40-move episode keeps the rollouts short)."""
+    cfg = compose_config("evaluate", [
+        f"checkpoint={inputs['checkpoint']}", "pretrained=null", f"classifier.checkpoint={inputs['classifier.checkpoint']}",
+        f"data.root={official_root}", "eval.categories=[book]", "eval.per_category=2", "eval.figures=false",
+        "eval.lookahead_candidates=2", "dqn.total_strokes=40", "dqn.pixel_strokes=30", "threads=1"])
+    metrics = evaluate(cfg, tmp_path)
+    assert metrics["lookahead_candidates"] == 2
+    assert "each move the best of 2 by rollouts" in (tmp_path / "table3.md").read_text().splitlines()[0]
+    test_fraction = float(cfg.data.test_fraction)
+    drawings = split_drawings(load_category(official_root, "book"), "test", test_fraction)[:2]
+    for index, row in enumerate(read_csv(tmp_path / "sketches.csv")):
+        waypoints = np.asarray(json.loads((tmp_path / "waypoints" / f"book_{index}.json").read_text())["waypoints"])
+        assert waypoints.shape == (41, 3)
+        final = replay(build_references([drawings[index]], ["book"]), waypoints)
+        reference = torch.from_numpy(canvas.rasterize_strokes(drawing_to_canvas(drawings[index])))
+        assert float(canvas.similarity(final, reference)) == pytest.approx(float(row["similarity"]), abs=1e-6)
+
+
 def test_load_agent_reads_agent_and_pretraining_checkpoints(inputs):
     for key in ("checkpoint", "pretrained"):
         actor = load_agent(inputs[key])

@@ -19,7 +19,8 @@ from torchrl_sketch.training.dqn import (
     run_dqn,
     uses_expert,
 )
-from torchrl_sketch.training.lookahead import RolloutLookahead
+from torchrl_sketch.envs import run_episodes
+from torchrl_sketch.training.lookahead import RolloutLookahead, lookahead_policy
 
 torch.set_num_threads(1)
 STROKES = 20
@@ -120,6 +121,25 @@ def test_lookahead_returns_are_exact_and_never_worse_than_the_agents(references)
     lookahead_return = lookahead["next", "reward"].squeeze(-1).sum(1)
     assert (lookahead_return >= greedy_return - 1e-4).all()
     assert (lookahead_return > greedy_return + 1e-3).any() and policy.changed_moves > 0
+
+
+def test_a_planning_agent_draws_at_least_as_close_as_the_greedy_one(references):
+    """``lookahead_policy``: the actor itself with one candidate; with two, its candidates are played out
+    in copies rewarded by the similarity gain at every move, even where the episode's last moves are the
+    classifier's, so that (without a step penalty) every drawing ends at least as similar as the greedy
+    agent's, and some more."""
+    actor = _greedy_actor()
+    env = SketchEnv(references, len(references), pixel_strokes=STROKES // 2, total_strokes=STROKES, step_penalty=0.0,
+                    theta=lambda canvas, category: torch.zeros(len(category)), seed=0)
+    assert lookahead_policy(actor, env, 1) is actor
+    with pytest.raises(ValueError, match="lookahead candidates must be >= 1"):
+        lookahead_policy(actor, env, 0)
+    planner = lookahead_policy(actor, env, 2)
+    branches = planner.branches_for(2 * len(references))
+    assert branches.pixel_strokes == branches.total_strokes == STROKES and branches.step_penalty == 0.0
+    greedy, planned = run_episodes(env, actor), run_episodes(env, planner)
+    assert (planned.similarity >= greedy.similarity - 1e-6).all()
+    assert (planned.similarity > greedy.similarity + 1e-4).any() and planner.changed_moves > 0
 
 
 def test_the_gains_of_the_moves_sum_to_the_improvement_of_the_episode(references):
@@ -223,6 +243,8 @@ def test_a_return_gain_threshold_teaches_only_the_decisive_corrections(tmp_path)
     old = tmp_path / "old.pt"
     torch.save({**saved, "episodes": {k: v for k, v in saved["episodes"].items()
                                       if k not in ("lookahead_gain", "agent_action")}}, old)
+    with pytest.raises(ValueError, match=rf"{old}: its episodes have no lookahead_gain"):
+        label_fit.label_fit(old, start, [start], min_return_gain=threshold)
     cfg = compose_config("train", [*overrides, f"dqn.demonstrations.min_return_gain={threshold}",
                                    f"dqn.demonstrations.files=[{kept},{old}]"])
     with pytest.raises(ValueError, match=rf"{old}: its episodes have no lookahead_gain"):

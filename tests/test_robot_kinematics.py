@@ -214,20 +214,24 @@ def test_ik_solution_is_differentiable_in_the_targets(arm, gridmap, ik_config):
     assert torch.allclose(gradient, expected, atol=1e-2)
 
 
-def test_execute_draws_what_the_agent_drew(tmp_path):
-    """policy=agent: the robot's commanded canvas is the agent's own final canvas in the environment."""
+@pytest.mark.parametrize("candidates", [1, 2])
+def test_execute_draws_what_the_agent_drew(tmp_path, candidates):
+    """policy=agent: the robot's commanded canvas is the agent's own final canvas in the environment,
+    greedy or planning (``lookahead_candidates``)."""
     from torchrl_sketch.data import build_references, load_category
     from torchrl_sketch.envs import SketchEnv
     from torchrl_sketch.envs import run_episodes
     from torchrl_sketch.execute import commanded_canvas, run
     from torchrl_sketch.models import load_agent, make_qvalue_actor
     from torchrl_sketch.runs import save_checkpoint
+    from torchrl_sketch.training.lookahead import lookahead_policy
 
     torch.manual_seed(3)
     checkpoint = tmp_path / "agent.pt"
     save_checkpoint(checkpoint, {"actor": make_qvalue_actor().state_dict()})
     cfg = compose_config("execute", [
         "robot=kinematic", "policy=agent", f"checkpoint={checkpoint}", "sketch.category=triangle", "max_moves=30",
+        f"lookahead_candidates={candidates}",
     ])
     metrics = run(cfg, tmp_path / "run")
     waypoints = np.asarray(json.loads((tmp_path / "run" / "waypoints.json").read_text())["waypoints"])
@@ -235,6 +239,8 @@ def test_execute_draws_what_the_agent_drew(tmp_path):
 
     drawing = load_category(None, "triangle", limit=1)[0]
     env = SketchEnv(build_references([drawing], ["triangle"]), 1, pixel_strokes=30, total_strokes=30, seed=0)
-    episodes = run_episodes(env, load_agent(checkpoint))
+    episodes = run_episodes(env, lookahead_policy(load_agent(checkpoint), env, candidates))
     assert np.array_equal(waypoints, episodes.waypoints[0].numpy())
+    if candidates > 1:  # and the plan is not the greedy agent's
+        assert not np.array_equal(waypoints, run_episodes(env, load_agent(checkpoint)).waypoints[0].numpy())
     assert np.array_equal(commanded_canvas(waypoints, 84), episodes.canvas[0].numpy())

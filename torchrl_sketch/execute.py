@@ -42,19 +42,24 @@ log = logging.getLogger(__name__)
 
 # ------------------------------------------------------------------------------ waypoint sources
 def agent_waypoints(drawing: Drawing, cfg: DictConfig) -> np.ndarray:
-    """The greedy agent's pen positions while it redraws ``drawing`` for ``max_moves`` steps."""
+    """The agent's pen positions while it redraws ``drawing`` for ``max_moves`` steps: greedy, or with
+    ``lookahead_candidates`` K > 1 each move the best of its top K by rollouts to the episode's end."""
     from torchrl_sketch.models import load_agent
+    from torchrl_sketch.training.lookahead import lookahead_policy
 
-    return _episode_waypoints(drawing, cfg, lambda references: load_agent(repo_path(cfg.checkpoint), cfg.device))
+    def agent(env):
+        return lookahead_policy(load_agent(repo_path(cfg.checkpoint), cfg.device), env, int(cfg.lookahead_candidates))
+
+    return _episode_waypoints(drawing, cfg, agent)
 
 
 def expert_waypoints(drawing: Drawing, cfg: DictConfig) -> np.ndarray:
     """The closed-loop expert's pen positions while it redraws ``drawing``, up to its last pen-down move."""
     from torchrl_sketch.training.expert import build_expert, expert_policy
 
-    def expert(references):
+    def expert(env):
         strokes = [drawing_to_canvas(drawing, cv.CANVAS_SIZE)]
-        return expert_policy(build_expert(references, strokes, cfg.max_moves, int(cfg.expert.min_gain)))
+        return expert_policy(build_expert(env.references, strokes, cfg.max_moves, int(cfg.expert.min_gain)))
 
     waypoints = _episode_waypoints(drawing, cfg, expert)
     drawn = np.nonzero(waypoints[:, 2])[0]
@@ -62,13 +67,13 @@ def expert_waypoints(drawing: Drawing, cfg: DictConfig) -> np.ndarray:
 
 
 def _episode_waypoints(drawing: Drawing, cfg: DictConfig, make_policy) -> np.ndarray:
-    """One ``max_moves``-step episode of the policy ``make_policy(references)`` on ``drawing``, as waypoints."""
+    """One ``max_moves``-step episode of the policy ``make_policy(env)`` on ``drawing``, as waypoints."""
     from torchrl_sketch.envs import SketchEnv, run_episodes
 
     references = build_references([drawing], [drawing.category], cv.CANVAS_SIZE).to(cfg.device)
     env = SketchEnv(references, batch_size=1, pixel_strokes=cfg.max_moves, total_strokes=cfg.max_moves, seed=cfg.seed,
                     device=cfg.device)
-    return run_episodes(env, make_policy(references)).waypoints[0].numpy()
+    return run_episodes(env, make_policy(env)).waypoints[0].numpy()
 
 
 # A policy maps the reference drawing and the run's config to waypoints (x, y, pen_down).

@@ -41,10 +41,7 @@ def label_fit(demonstrations: str | Path, start: str | Path, agents: Sequence[st
     """The share of labels each agent makes, on the states where ``start`` does not and on the rest."""
     saved = load_checkpoint(demonstrations)
     episodes = TensorDict(saved["episodes"], batch_size=saved["batch_size"]).reshape(-1)
-    if min_return_gain > 0 and "lookahead_gain" not in episodes:
-        raise ValueError(f"{demonstrations}: its episodes have no lookahead_gain, so --min-return-gain cannot "
-                         "apply; expected the demonstrations of a newer source=lookahead run")
-    labels = decisive_labels(episodes, min_return_gain) if min_return_gain > 0 else episodes["expert_action"]
+    labels = decisive_labels(episodes, min_return_gain, demonstrations)
     states = episodes.select(*OBSERVATION_KEYS, "action_mask")
     avoid_revisits = bool(saved["config"]["model"]["avoid_revisits"])
     to_teach = greedy_moves(start, states, avoid_revisits) != labels

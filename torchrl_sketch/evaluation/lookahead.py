@@ -57,7 +57,7 @@ def lookahead_gain(agent_path, candidates: int = 4, per_category: int | None = N
     started = time.perf_counter()
     improved = run_episodes(episodes, policy)
     seconds = time.perf_counter() - started
-    gains = torch.cat(policy.changed_gains)
+    gains = policy.changed_gains
     decisive = gains >= min_return_gain
     return {"greedy": summary(greedy),
             "lookahead": {**summary(improved), "changed_moves": policy.changed_moves / (len(references) * strokes),

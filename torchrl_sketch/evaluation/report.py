@@ -6,7 +6,10 @@ consistency, for categories the agent never saw as well. Three policies redraw t
 Double-DQN episode (``dqn.pixel_strokes`` steps rewarded by pixel similarity, up to
 ``dqn.total_strokes`` rewarded by ``Theta``), each in one batched environment holding every
 sketch: the agent (argmax Q), the same network before Double-DQN (the pre-training checkpoint)
-and the closed-loop expert that redraws the reference's own strokes (the budget's ceiling).
+and the closed-loop expert that redraws the reference's own strokes (the budget's ceiling). With
+``eval.lookahead_candidates`` K > 1 the agent and the network before it both plan: each move the
+best of their top K by rollouts to the episode's end
+(:func:`torchrl_sketch.training.lookahead.lookahead_policy`).
 
 Categories the classifier was not trained on have no ``Theta``: their classifier-phase rewards
 are NaN, so ``reward`` and ``theta_reward`` are NaN there while ``pixel_reward`` is still reported.
@@ -45,6 +48,7 @@ from torchrl_sketch.models.classifier import ClassifierReward, load_classifier
 from torchrl_sketch.runs import load_checkpoint, repo_path, write_json_atomic
 from torchrl_sketch.training.common import make_expert
 from torchrl_sketch.training.expert import expert_policy
+from torchrl_sketch.training.lookahead import lookahead_policy
 
 
 class KnownCategoryTheta:
@@ -122,17 +126,20 @@ def evaluate_agent(
     theta = KnownCategoryTheta(classifier, categories, device)
     env = instantiate(cfg.env, references=references, theta=theta, batch_size=len(drawings), device=device)
 
+    candidates = int(cfg.eval.lookahead_candidates)
     agent_actor = load_agent(checkpoint, device)
-    agent = run_episodes(env, agent_actor)
+    agent = run_episodes(env, lookahead_policy(agent_actor, env, candidates))
     expert = run_episodes(env, expert_policy(make_expert(cfg, references, drawings)))
-    # The network before Double-DQN, acting as the agent acts (with or without the revisit mask).
-    before = (run_episodes(env, load_agent(pretrained, device, avoid_revisits=avoids_revisits(agent_actor)))
+    # The network before Double-DQN, acting as the agent acts (revisit mask, lookahead).
+    before = (run_episodes(env, lookahead_policy(load_agent(pretrained, device, avoid_revisits=avoids_revisits(agent_actor)),
+                                                 env, candidates))
               if pretrained is not None else None)
 
     sketches = _sketch_records(drawings, agent, expert, before)
     trained_on = trained.get("categories") or list(cfg.data.train_categories)
     rows = table3.category_rows(sketches, categories, trained_on, category_figures)
-    title = f"Table 3: {Path(checkpoint).name}, {len(drawings)} test sketches"
+    planning = f", each move the best of {candidates} by rollouts" if candidates > 1 else ""
+    title = f"Table 3: {Path(checkpoint).name}{planning}, {len(drawings)} test sketches"
     table3.write_csv(out_dir / "table3.csv", rows, table3.COLUMNS)
     table3.write_markdown(out_dir / "table3.md", rows, title)
     table3.write_csv(out_dir / "sketches.csv", sketches, ["category", "index", "key_id", *table3.MEASURED_COLUMNS])
@@ -145,6 +152,7 @@ def evaluate_agent(
         "pretrained": None if pretrained is None else str(pretrained),
         "classifier": None if classifier is None else str(classifier),
         "classifier_categories": theta.known,
+        "lookahead_candidates": candidates,
         "sketches": len(drawings),
         "all_sketches": {column: _sketch_mean(sketches, column) for column in table3.MEASURED_COLUMNS},
         "train_mean": by_name.get(table3.MEAN_ROWS["train"]),

@@ -77,7 +77,7 @@ from torchrl_sketch.training.dqfd import (
     monte_carlo_returns,
 )
 from torchrl_sketch.training.expert import EXPERT_IN_KEYS, SketchExpert, expert_policy
-from torchrl_sketch.training.lookahead import RolloutLookahead, decisive_labels
+from torchrl_sketch.training.lookahead import RolloutLookahead, decisive_labels, require_gains
 
 CHECKPOINT = "checkpoints/dqn_last.pt"
 BEST_CHECKPOINT = "checkpoints/dqn_best.pt"
@@ -429,8 +429,7 @@ def demonstrations(cfg: DictConfig, expert: SketchExpert | None, actor, env: Ske
 def margin_labels(cfg: DictConfig, demos: TensorDict) -> torch.Tensor:
     """The actions the margin teaches on the demonstrations: the action made, or with
     ``dqn.demonstrations.min_return_gain`` the lookahead's :func:`~torchrl_sketch.training.lookahead.decisive_labels`."""
-    min_gain = float(cfg.dqn.demonstrations.min_return_gain)
-    return decisive_labels(demos, min_gain) if min_gain > 0 else demos["expert_action"]
+    return decisive_labels(demos, float(cfg.dqn.demonstrations.min_return_gain))
 
 
 def episode_settings(config: dict) -> dict:
@@ -452,7 +451,7 @@ def load_demonstrations(cfg: DictConfig, paths: list[Path], device: torch.device
     """The demonstration episodes saved by earlier runs (:func:`save_demonstrations`), joined; each file
     must have been made with this run's :func:`episode_settings`."""
     mine, parts = episode_settings(to_container(cfg)), []
-    needs_gains = float(cfg.dqn.demonstrations.min_return_gain) > 0
+    min_gain = float(cfg.dqn.demonstrations.min_return_gain)
     for path in paths:
         state = load_checkpoint(path, device)
         theirs = episode_settings(state["config"])
@@ -460,9 +459,7 @@ def load_demonstrations(cfg: DictConfig, paths: list[Path], device: torch.device
             if theirs[key] != mine[key]:
                 raise ValueError(f"{path}: its demonstrations were made with {key}={theirs[key]}, but this run has "
                                  f"{key}={mine[key]}; expected the same (dqn.demonstrations.files)")
-        if needs_gains and "lookahead_gain" not in state["episodes"]:
-            raise ValueError(f"{path}: its episodes have no lookahead_gain (made before the lookahead recorded it), "
-                             "but dqn.demonstrations.min_return_gain needs it; expected a newer file or min_return_gain=0")
+        require_gains(state["episodes"], min_gain, path)
         parts.append(TensorDict(state["episodes"], batch_size=state["batch_size"], device=device))
     shared = set.intersection(*(set(part.keys(include_nested=True, leaves_only=True)) for part in parts))
     return torch.cat([part.select(*shared) for part in parts])  # older files lack the lookahead's gain
