@@ -121,7 +121,7 @@ def decisive_labels(episodes: TensorDictBase, min_return_gain: float, source: ob
 def require_gains(episodes, min_return_gain: float, source: object) -> None:
     """Refuse, naming ``source``, episodes (a TensorDict or its dict) made before the lookahead recorded
     its gains, where a ``min_return_gain`` needs them."""
-    if min_return_gain > 0 and "lookahead_gain" not in episodes.keys():
+    if min_return_gain > 0 and "lookahead_gain" not in episodes:
         raise ValueError(f"{source}: its episodes have no lookahead_gain (made before the lookahead recorded it), "
                          f"but a min_return_gain of {min_return_gain:g} needs it; expected the demonstrations of a "
                          "newer source=lookahead run, or min_return_gain=0")
