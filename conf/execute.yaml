@@ -21,6 +21,7 @@ sketch:
 policy: agent             # waypoint source: agent = the trained agent; expert = the closed-loop expert
 checkpoint: checkpoints/agent_dqn.pt   # the agent (relative to the repository root)
 lookahead_candidates: 1   # 1: the agent moves greedily (argmax Q); K > 1: each move the best of its top K by rollouts
+lookahead_moves: null     # with K > 1: null plans every move; N plans the first N moves only
 max_moves: 150            # the agent's total_strokes (Table 2 / SketchEnv)
 waypoints: null           # a waypoints.json file replaces sketch + policy
 seed: 0                   # the environment's seed (the greedy agent itself is deterministic)

@@ -40,9 +40,11 @@ def test_wrong_type_and_unknown_key_fail_at_composition():
 
 def test_out_of_range_values_are_all_listed():
     with pytest.raises(ConfigError) as error:
-        compose_config("train", ["env.total_strokes=-5", "dqn.epsilon=1.5", "device=gpu", "eval.lookahead_candidates=0"])
+        compose_config("train", ["env.total_strokes=-5", "dqn.epsilon=1.5", "device=gpu", "eval.lookahead_candidates=0",
+                                "eval.lookahead_moves=0"])
     message = str(error.value)
     assert "eval.lookahead_candidates=0: expected a number > 0" in message
+    assert "eval.lookahead_moves=0: expected a number > 0" in message
     assert "env.total_strokes=-5: expected a number > 0" in message
     assert "dqn.epsilon=1.5: expected a number in [0, 1]" in message
     assert "device='gpu'" in message

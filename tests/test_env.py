@@ -14,7 +14,7 @@ from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 from torchrl_sketch import canvas
-from torchrl_sketch.data import PAPER_CATEGORIES, build_references, load_category
+from torchrl_sketch.data import PAPER_CATEGORIES, build_references, load_category, translate_references
 from torchrl_sketch.envs import GYM_ID, SketchEnv, expand_observation
 
 torch.set_num_threads(1)
@@ -325,3 +325,53 @@ def test_action_mask_at_the_border_and_after_partial_resets():
     after = env.reset(td.clone().set("_reset", torch.tensor([[True], [False]])))
     assert env.visited[0].sum().item() == 1 and env.visited[1].sum().item() == 2
     assert after["action_mask"][0, act(4, 4, 0)] and not after["action_mask"][1, act(-4, -4, 0)]
+
+
+def test_a_state_moved_one_pixel_draws_the_same_moves_one_pixel_away():
+    """``copy_moved`` puts an episode, moved by a pixel, over the references moved as much: the same
+    similarity, and the same actions keep drawing the same strokes one pixel away (the dynamics are
+    translation-equivariant; so is the revisit mask where no move reaches the border). Ink the move would take off the canvas
+    is refused, naming the row."""
+    references = real_references()
+    count = len(references)
+    index = TensorDict(reference_index=torch.arange(count), batch_size=[count])
+    episode = SketchEnv(references, count, pixel_strokes=20, total_strokes=20, seed=0)
+    episode.reset(index)
+    generator = torch.Generator().manual_seed(0)
+
+    def toward_the_middle():  # random strokes and travels that stay away from the border
+        step = torch.randint(0, 4, (count, 2), generator=generator) * torch.sign(M // 2 - episode.observe()["pen"])
+        pen_down = torch.randint(0, 2, (count,), generator=generator).bool()
+        return canvas.encode_action(step[:, 0], step[:, 1], pen_down)
+
+    for _ in range(5):
+        episode.advance(toward_the_middle())
+    moved_references = translate_references(references, 1, 0)
+    assert torch.equal(moved_references["start"], references["start"] + torch.tensor([1, 0]))
+    assert torch.equal(translate_references(moved_references, -1, 0)["reference"], references["reference"])
+    moved = SketchEnv(moved_references, count, pixel_strokes=20, total_strokes=20, seed=0)
+    moved.reset(index)
+    moved.copy_moved(episode, 1, 0)
+    for made in range(6):
+        if made:
+            action = toward_the_middle()
+            episode.advance(action)
+            moved.advance(action)
+        original, copy = episode.observe(), moved.observe()
+        assert torch.equal(copy["similarity"], original["similarity"])
+        assert torch.equal(copy["canvas"], canvas.translate_packed(original["canvas"], 1, 0))
+        assert torch.equal(copy["pen"], original["pen"] + torch.tensor([1, 0]))
+        inside = ((original["pen"] > canvas.PATCH_SIZE // 2) & (copy["pen"] < M - 1 - canvas.PATCH_SIZE // 2)).all(1)
+        assert torch.equal(copy["action_mask"][inside], original["action_mask"][inside]) and inside.any()
+    some = torch.tensor([2, 0])  # a subset of the episodes, over their own references moved
+    subset = SketchEnv(translate_references(references[some], 0, 1), 2, pixel_strokes=20, total_strokes=20)
+    subset.reset(TensorDict(reference_index=torch.arange(2), batch_size=[2]))
+    subset.copy_moved(episode, 0, 1, some)
+    assert torch.equal(subset.observe()["similarity"], episode.observe()["similarity"][some])
+    at_the_edge = SketchEnv(line_references([(M - 1, 40), (M - 1, 50)]), 1, pixel_strokes=20, total_strokes=20)
+    at_the_edge.reset(TensorDict(reference_index=torch.tensor([0]), batch_size=[1]))
+    assert at_the_edge.movable(-1, 0).tolist() == [True] and at_the_edge.movable(1, 0).tolist() == [False]
+    edge = torch.zeros(2, M, M, dtype=torch.uint8)
+    edge[1, 40, M - 1] = 1
+    with pytest.raises(ValueError, match=r"takes ink off the 84x84 canvas in rows \[1\]"):
+        canvas.translate_packed(canvas.pack_canvas(edge), 1, 0)

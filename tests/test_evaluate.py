@@ -183,16 +183,20 @@ def replay(references: TensorDict, waypoints: np.ndarray) -> torch.Tensor:
     return canvas.unpack_canvas(td["canvas"][0])
 
 
-def test_a_planning_agent_is_scored_on_the_drawings_it_makes(inputs, official_root, tmp_path):
-    """``eval.lookahead_candidates=2``: the table and metrics.json say the agent planned, and its waypoint
-    files replay to the similarities reported (a 40-move episode keeps the rollouts short)."""
+@pytest.mark.parametrize("moves", [None, 3])
+def test_a_planning_agent_is_scored_on_the_drawings_it_makes(inputs, official_root, tmp_path, moves):
+    """``eval.lookahead_candidates=2``, at every move or at the first ``eval.lookahead_moves``: the table
+    and metrics.json say how the agent planned, and its waypoint files replay to the similarities
+    reported (a 40-move episode keeps the rollouts short)."""
     cfg = compose_config("evaluate", [
         f"checkpoint={inputs['checkpoint']}", "pretrained=null", f"classifier.checkpoint={inputs['classifier.checkpoint']}",
         f"data.root={official_root}", "eval.categories=[book]", "eval.per_category=2", "eval.figures=false",
-        "eval.lookahead_candidates=2", "dqn.total_strokes=40", "dqn.pixel_strokes=30", "threads=1"])
+        "eval.lookahead_candidates=2", f"eval.lookahead_moves={'null' if moves is None else moves}",
+        "dqn.total_strokes=40", "dqn.pixel_strokes=30", "threads=1"])
     metrics = evaluate(cfg, tmp_path)
-    assert metrics["lookahead_candidates"] == 2
-    assert "each move the best of 2 by rollouts" in (tmp_path / "table3.md").read_text().splitlines()[0]
+    assert metrics["lookahead_candidates"] == 2 and metrics["lookahead_moves"] == moves
+    which = "each move" if moves is None else f"each of the first {moves} moves"
+    assert f"{which} the best of 2 by rollouts" in (tmp_path / "table3.md").read_text().splitlines()[0]
     test_fraction = float(cfg.data.test_fraction)
     drawings = split_drawings(load_category(official_root, "book"), "test", test_fraction)[:2]
     for index, row in enumerate(read_csv(tmp_path / "sketches.csv")):

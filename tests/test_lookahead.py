@@ -9,7 +9,7 @@ from tensordict import TensorDict
 from torchrl_sketch.config import compose_config
 from torchrl_sketch.data import PAPER_CATEGORIES, build_references, load_category
 from torchrl_sketch.envs import SketchEnv
-from torchrl_sketch.evaluation import label_fit, lookahead
+from torchrl_sketch.evaluation import advantage_transfer, label_fit, lookahead
 from torchrl_sketch.models import QNetwork, make_qvalue_actor
 from torchrl_sketch.runs import load_checkpoint
 from torchrl_sketch.train import resolve_checkpoint
@@ -159,6 +159,24 @@ def test_the_gains_of_the_moves_sum_to_the_improvement_of_the_episode(references
     assert torch.equal(own, lookahead["agent_action"]), "the agent's own choice in the states the episode visited"
 
 
+def test_planning_the_first_moves_keeps_exactly_their_gains(references):
+    """``moves=N`` improves each episode's first N moves and then lets the agent play on: its episodes are
+    the fully planned ones up to move N, so their return is the greedy one plus the gains the full
+    planner made at those N moves, and every later move is the agent's own greedy choice."""
+    actor = _greedy_actor()
+    greedy, _ = _episode(references, lambda env: actor)
+    full, _ = _episode(references, lambda env: RolloutLookahead(actor, env, _branches_for(references), 3))
+    first, policy = _episode(references, lambda env: RolloutLookahead(actor, env, _branches_for(references), 3, moves=4))
+    assert torch.equal(first["action"][:, :4], full["action"][:, :4])
+    assert (first["lookahead_gain"][:, 4:] == 0).all() and torch.equal(first["action"][:, 4:], first["agent_action"][:, 4:])
+    greedy_return = greedy["next", "reward"].squeeze(-1).sum(1)
+    expected = greedy_return + full["lookahead_gain"][:, :4].sum(1)
+    assert torch.allclose(first["next", "reward"].squeeze(-1).sum(1), expected, atol=1e-3)
+    assert 0 < policy.changed_moves < int((full["action"] != full["agent_action"]).sum())
+    with pytest.raises(ValueError, match="moves must be >= 1"):
+        RolloutLookahead(actor, None, _branches_for(references), 3, moves=0)
+
+
 @pytest.mark.usefixtures("quickdraw_root")
 def test_double_dqn_learns_from_the_agents_improved_episodes(tmp_path):
     """``dqn.demonstrations.source=lookahead``: the smoke run's demonstrations are the starting agent's
@@ -177,6 +195,19 @@ def test_double_dqn_learns_from_the_agents_improved_episodes(tmp_path):
     assert result["lookahead"]["return"] >= result["greedy"]["return"] - 1e-4
     assert 0 <= result["lookahead"]["changed_moves"] <= 1
     assert 0 <= result["lookahead"]["decisive_moves"] <= 1 and 0 <= result["lookahead"]["decisive_gain"] <= 1
+    first = lookahead.main([str(tmp_path / "checkpoints/dqn_last.pt"), "--candidates", "3", "--per-category", "1",
+                            "--moves", "2"])
+    assert result["lookahead"]["return"] + 1e-4 >= first["lookahead"]["return"] >= first["greedy"]["return"] - 1e-4
+    assert first["lookahead"]["changed_moves"] <= 2 / cfg.dqn.total_strokes
+    # The same agent's best moves, on its validation sketches and on copies one pixel away.
+    moved = advantage_transfer.main([str(tmp_path / "checkpoints/dqn_last.pt"), "--candidates", "3",
+                                     "--per-category", "1", "--moves", "0,5"])
+    assert moved["sketches"] == len(PAPER_CATEGORIES) and list(moved["moves"]) == [0, 5]
+    for row in moved["moves"].values():
+        assert row["best_gain"] >= 0
+        for name in advantage_transfer.OFFSETS:
+            assert row[name]["gain_of_its_best"] <= row["best_gain"] + 1e-4
+            assert 0 < row[name]["sketches"] <= len(PAPER_CATEGORIES)
 
 
 @pytest.mark.usefixtures("quickdraw_root")

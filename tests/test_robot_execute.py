@@ -210,9 +210,10 @@ def test_bad_robot_overrides_fail_at_composition_naming_key_value_and_what_is_al
     assert "raise, warn" in str(error.value.__cause__)
     with pytest.raises(ConfigError) as error:
         compose_config("execute", ["robot.gridmap.cell_size=-0.003", "arm.board.up=[-1,0,0]", "max_moves=0",
-                                   "lookahead_candidates=0"])
+                                   "lookahead_candidates=0", "lookahead_moves=-1"])
     message = str(error.value)
     assert "lookahead_candidates=0: expected a number > 0" in message
+    assert "lookahead_moves=-1: expected a number > 0" in message
     assert "robot.gridmap.cell_size=-0.003: expected a number > 0" in message
     assert "arm.board.up=[-1.0, 0.0, 0.0] is parallel to arm.board.normal" in message
     assert "max_moves=0: expected a number > 0" in message

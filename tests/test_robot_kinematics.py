@@ -214,10 +214,10 @@ def test_ik_solution_is_differentiable_in_the_targets(arm, gridmap, ik_config):
     assert torch.allclose(gradient, expected, atol=1e-2)
 
 
-@pytest.mark.parametrize("candidates", [1, 2])
-def test_execute_draws_what_the_agent_drew(tmp_path, candidates):
+@pytest.mark.parametrize(("candidates", "moves"), [(1, None), (2, None), (2, 10)])
+def test_execute_draws_what_the_agent_drew(tmp_path, candidates, moves):
     """policy=agent: the robot's commanded canvas is the agent's own final canvas in the environment,
-    greedy or planning (``lookahead_candidates``)."""
+    greedy or planning (``lookahead_candidates``, at every move or the first ``lookahead_moves``)."""
     from torchrl_sketch.data import build_references, load_category
     from torchrl_sketch.envs import SketchEnv
     from torchrl_sketch.envs import run_episodes
@@ -231,7 +231,7 @@ def test_execute_draws_what_the_agent_drew(tmp_path, candidates):
     save_checkpoint(checkpoint, {"actor": make_qvalue_actor().state_dict()})
     cfg = compose_config("execute", [
         "robot=kinematic", "policy=agent", f"checkpoint={checkpoint}", "sketch.category=triangle", "max_moves=30",
-        f"lookahead_candidates={candidates}",
+        f"lookahead_candidates={candidates}", f"lookahead_moves={'null' if moves is None else moves}",
     ])
     metrics = run(cfg, tmp_path / "run")
     waypoints = np.asarray(json.loads((tmp_path / "run" / "waypoints.json").read_text())["waypoints"])
@@ -239,8 +239,11 @@ def test_execute_draws_what_the_agent_drew(tmp_path, candidates):
 
     drawing = load_category(None, "triangle", limit=1)[0]
     env = SketchEnv(build_references([drawing], ["triangle"]), 1, pixel_strokes=30, total_strokes=30, seed=0)
-    episodes = run_episodes(env, lookahead_policy(load_agent(checkpoint), env, candidates))
+    episodes = run_episodes(env, lookahead_policy(load_agent(checkpoint), env, candidates, moves))
     assert np.array_equal(waypoints, episodes.waypoints[0].numpy())
-    if candidates > 1:  # and the plan is not the greedy agent's
+    if candidates > 1:  # and the plan is not the greedy agent's, nor with moves the plan of every move
         assert not np.array_equal(waypoints, run_episodes(env, load_agent(checkpoint)).waypoints[0].numpy())
+    if moves is not None:
+        every_move = run_episodes(env, lookahead_policy(load_agent(checkpoint), env, candidates))
+        assert not np.array_equal(waypoints, every_move.waypoints[0].numpy())
     assert np.array_equal(commanded_canvas(waypoints, 84), episodes.canvas[0].numpy())

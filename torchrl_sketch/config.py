@@ -341,6 +341,7 @@ class EvalConfig:
     per_category: int = MISSING
     figures: bool = MISSING
     lookahead_candidates: int = MISSING
+    lookahead_moves: Optional[int] = MISSING
 
 
 # -------------------------------------------------------------------------- entry-point roots
@@ -556,7 +557,7 @@ POSITIVE = (
     "pretrain.eval.sketches_per_category", "pretrain.dagger.iterations", "pretrain.dagger.rollouts_per_iteration",
     "pretrain.dagger.dataset_cap", "pretrain.dagger.refine.iterations", "pretrain.dagger.refine.epochs",
     "pretrain.dagger.refine.lr", "pretrain.dagger.refine.lr_end", "expert.min_gain", "collector.num_envs",
-    "collector.frames_per_batch", "logger.log_interval", "eval.per_category", "eval.lookahead_candidates", "classifier.train.steps",
+    "collector.frames_per_batch", "logger.log_interval", "eval.per_category", "eval.lookahead_candidates", "eval.lookahead_moves", "classifier.train.steps",
     "classifier.train.batch_size", "classifier.train.lr", "classifier.eval.batch_size",
     "data.limit_per_category", "classifier.max_per_category", "classifier.model.input_pool",
     "classifier.model.first_kernel", "classifier.model.first_stride",
@@ -1019,6 +1020,7 @@ class ExecuteRoot(RunConfig):
     policy: Policy = MISSING
     checkpoint: Optional[str] = MISSING
     lookahead_candidates: int = MISSING
+    lookahead_moves: Optional[int] = MISSING
     max_moves: int = MISSING
     waypoints: Optional[str] = MISSING
 
@@ -1030,7 +1032,7 @@ ConfigStore.instance().store(group="board", name="schema", node=BoardConfig)
 ConfigStore.instance().store(name="execute_schema", node=ExecuteRoot)
 
 ROBOT_POSITIVE = (
-    "max_moves", "lookahead_candidates", "board.thickness", "robot.gridmap.cell_size", "robot.gridmap.pen_lift", "robot.gridmap.max_segment",
+    "max_moves", "lookahead_candidates", "lookahead_moves", "board.thickness", "robot.gridmap.cell_size", "robot.gridmap.pen_lift", "robot.gridmap.max_segment",
     "robot.ik.max_tilt_deg", "robot.ik.position_tolerance", "robot.ik.iterations",
     "robot.ik.damping", "robot.ik.max_step_rad", "robot.ik.tilt_weight", "robot.ik.seed_restarts",
     "robot.ink_threshold", "robot.image_size", "robot.sim.timestep", "robot.sim.stiffness", "robot.sim.force_limit",

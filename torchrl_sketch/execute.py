@@ -43,12 +43,14 @@ log = logging.getLogger(__name__)
 # ------------------------------------------------------------------------------ waypoint sources
 def agent_waypoints(drawing: Drawing, cfg: DictConfig) -> np.ndarray:
     """The agent's pen positions while it redraws ``drawing`` for ``max_moves`` steps: greedy, or with
-    ``lookahead_candidates`` K > 1 each move the best of its top K by rollouts to the episode's end."""
+    ``lookahead_candidates`` K > 1 each move (or each of the first ``lookahead_moves``) the best of its
+    top K by rollouts to the episode's end."""
     from torchrl_sketch.models import load_agent
     from torchrl_sketch.training.lookahead import lookahead_policy
 
     def agent(env):
-        return lookahead_policy(load_agent(repo_path(cfg.checkpoint), cfg.device), env, int(cfg.lookahead_candidates))
+        return lookahead_policy(load_agent(repo_path(cfg.checkpoint), cfg.device), env, int(cfg.lookahead_candidates),
+                                cfg.lookahead_moves)
 
     return _episode_waypoints(drawing, cfg, agent)
 

@@ -15,7 +15,7 @@ from torchrl_sketch.data.formats import (
     save_npz,
     stroke3_to_drawing,
 )
-from torchrl_sketch.data.references import build_references, drawing_to_canvas, rasterize
+from torchrl_sketch.data.references import build_references, drawing_to_canvas, rasterize, translate_references
 from torchrl_sketch.data.root import (
     UnknownCategoryError,
     available_categories,
@@ -54,6 +54,7 @@ __all__ = [
     "UnknownCategoryError",
     "available_categories",
     "build_references",
+    "translate_references",
     "category_file",
     "category_stats",
     "default_data_root",

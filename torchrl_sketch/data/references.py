@@ -12,6 +12,16 @@ from torchrl_sketch import canvas
 from torchrl_sketch.data.drawing import Drawing
 
 
+def translate_references(references: TensorDict, dx: int, dy: int, canvas_size: int = canvas.CANVAS_SIZE) -> TensorDict:
+    """The references moved ``dx`` pixels right and ``dy`` down, their starts with them (every other key
+    as it is): the same sketches one or a few pixels away, to tell what a policy does with the sketch
+    from what it does with its exact pixels (:mod:`torchrl_sketch.evaluation.advantage_transfer`)."""
+    moved = references.clone()
+    moved["reference"] = canvas.translate_packed(references["reference"], dx, dy, canvas_size)
+    moved["start"] = references["start"] + torch.tensor([dx, dy], dtype=references["start"].dtype)
+    return moved
+
+
 def drawing_to_canvas(
     drawing: Drawing, canvas_size: int = canvas.CANVAS_SIZE, margin: int = canvas.CANVAS_MARGIN
 ) -> list[np.ndarray]:

@@ -320,6 +320,38 @@ class SketchEnv(EnvBase):
             setattr(state, name, getattr(origin, name).repeat_interleave(repeats, 0).to(self.device))
         state.carried = {key: value.repeat_interleave(repeats, 0).to(self.device) for key, value in origin.carried.items()}
 
+    def movable(self, dx: int, dy: int) -> torch.Tensor:
+        """bool ``[B]``: the environments whose state :meth:`copy_moved` can move ``dx`` right and ``dy``
+        down (pen, ink and visited positions all stay on the canvas)."""
+        state, size = self._state, self.canvas_size
+        pen = state.pen + torch.tensor([dx, dy], device=self.device)
+        return (((pen >= 0) & (pen < size)).all(1) & canvas.keeps_ink(state.canvas, dx, dy, size)
+                & canvas.keeps_ink(state.visited, dx, dy, size))
+
+    def copy_moved(self, source: SketchEnv, dx: int, dy: int, rows: torch.Tensor | None = None) -> None:
+        """Put environment ``i`` into the state of ``source``'s environment ``rows[i]`` (all of them by
+        default) moved ``dx`` pixels right and ``dy`` down (canvas, pen, visited positions), over this env's
+        reference ``i``, which must be that environment's reference moved as much
+        (:func:`~torchrl_sketch.data.translate_references`). The step, the pen's state and the squared error
+        carry over: a move that keeps all the ink on the canvas keeps the error too. Refuses a move that
+        takes the pen or ink off the canvas (:meth:`movable` says where it would)."""
+        rows = torch.arange(source.batch_size[0]) if rows is None else rows.cpu()
+        if self.batch_size[0] != len(rows) or len(self.references) != len(rows):
+            raise ValueError(f"copy_moved needs {len(rows)} environments over {len(rows)} references (one per "
+                             f"row of the source), got {self.batch_size[0]} over {len(self.references)}")
+        state, origin, size = self._state, source.episode, self.canvas_size
+        take = {name: getattr(origin, name).index_select(0, rows.to(origin.pen.device))
+                for name in ("pen", "canvas", "visited", "pen_down", "step_count", "error")}
+        pen = take["pen"] + torch.tensor([dx, dy], device=origin.pen.device)
+        if bool(((pen < 0) | (pen >= size)).any()):
+            raise ValueError(f"moving by ({dx}, {dy}) pixels takes the pen off the {size}x{size} canvas")
+        self._follow_references(torch.arange(len(rows), device=self.device))
+        state.canvas = canvas.translate_packed(take["canvas"], dx, dy, size).to(self.device)
+        state.visited = canvas.translate_packed(take["visited"], dx, dy, size).to(self.device)
+        state.pen = pen.to(self.device)
+        for name in ("pen_down", "step_count", "error"):
+            setattr(state, name, take[name].to(self.device))
+
     def observe(self) -> TensorDict:
         """The observation of the current state, as :meth:`reset` and :meth:`step` return it (without done keys)."""
         return self._observation({})

@@ -1,13 +1,14 @@
 """How much an agent's own returns could still improve it: its greedy episodes against one step of policy iteration.
 
-``python -m torchrl_sketch.evaluation.lookahead AGENT [--candidates K] [--per-category N]``
+``python -m torchrl_sketch.evaluation.lookahead AGENT [--candidates K] [--moves N] [--per-category N]``
 
 The agent redraws the validation sketches of its run (its config, precision and revisit mask) once
 greedily and once improved by its own rollouts (:class:`torchrl_sketch.training.lookahead.RolloutLookahead`:
 each move the best of its ``K`` top actions by Q, each followed by the agent to the episode's end).
 The gap between the two is what one exact step of policy iteration finds in the agent's returns;
 ``dqn.demonstrations.source=lookahead`` trains on such episodes. The improved redraw costs ``K - 1``
-rollouts to the episode's end per move: about ``75 * (K - 1)`` greedy episodes' worth. It also says
+rollouts to the episode's end per move: about ``75 * (K - 1)`` greedy episodes' worth; ``--moves N``
+improves only each episode's first N moves, where most of the gain lies. It also says
 how much of the improvement the changed moves that gained at least ``--min-return-gain`` of return
 hold (the moves ``dqn.demonstrations.min_return_gain`` would teach).
 """
@@ -37,7 +38,7 @@ def summary(episodes: Episodes) -> dict[str, float]:
 
 
 def lookahead_gain(agent_path, candidates: int = 4, per_category: int | None = None,
-                   min_return_gain: float = 1.0) -> dict[str, dict]:
+                   min_return_gain: float = 1.0, moves: int | None = None) -> dict[str, dict]:
     """The greedy and the improved redraws of the run's validation sketches: each a :func:`summary`,
     the improved one with its share of changed moves, the share of those that gained at least
     ``min_return_gain`` and their share of all the return gained, and its seconds."""
@@ -53,7 +54,7 @@ def lookahead_gain(agent_path, candidates: int = 4, per_category: int | None = N
 
     greedy = run_episodes(env(len(references)), actor)
     episodes = env(len(references))
-    policy = RolloutLookahead(actor, episodes, env, candidates)
+    policy = RolloutLookahead(actor, episodes, env, candidates, moves)
     started = time.perf_counter()
     improved = run_episodes(episodes, policy)
     seconds = time.perf_counter() - started
@@ -73,6 +74,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
     parser.add_argument("agent", help="an agent checkpoint that holds its run's config (a Double-DQN run's "
                                       "dqn_best.pt or dqn_last.pt, checkpoints/agent_dqn.pt)")
     parser.add_argument("--candidates", type=int, default=4, help="top actions by Q tried at every move (default 4)")
+    parser.add_argument("--moves", type=int, help="improve only each episode's first N moves (default: every move)")
     parser.add_argument("--per-category", type=int, help="validation sketches per category (default: the run's own)")
     parser.add_argument("--min-return-gain", type=float, default=1.0,
                         help="report the changed moves that gained at least this much return (default 1)")
@@ -80,9 +82,10 @@ def main(argv: Sequence[str] | None = None) -> dict:
     args = parser.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
-    result = lookahead_gain(args.agent, args.candidates, args.per_category, args.min_return_gain)
+    result = lookahead_gain(args.agent, args.candidates, args.per_category, args.min_return_gain, args.moves)
     greedy, improved = result["greedy"], result["lookahead"]
-    print(f"{result['sketches']} validation sketches, {args.candidates} candidates per move\n"
+    which = "per move" if args.moves is None else f"at each of the first {args.moves} moves"
+    print(f"{result['sketches']} validation sketches, {args.candidates} candidates {which}\n"
           "| policy | similarity | unfinished | return |\n|---|---|---|---|")
     for name, row in (("greedy agent", greedy), ("agent improved by its rollouts", improved)):
         print(f"| {name} | {100 * row['similarity']:.2f} | {100 * row['unfinished']:.1f}% | {row['return']:.2f} |")

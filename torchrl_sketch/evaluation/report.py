@@ -7,8 +7,8 @@ Double-DQN episode (``dqn.pixel_strokes`` steps rewarded by pixel similarity, up
 ``dqn.total_strokes`` rewarded by ``Theta``), each in one batched environment holding every
 sketch: the agent (argmax Q), the same network before Double-DQN (the pre-training checkpoint)
 and the closed-loop expert that redraws the reference's own strokes (the budget's ceiling). With
-``eval.lookahead_candidates`` K > 1 the agent and the network before it both plan: each move the
-best of their top K by rollouts to the episode's end
+``eval.lookahead_candidates`` K > 1 the agent and the network before it both plan: each move (or
+each of the first ``eval.lookahead_moves``) the best of their top K by rollouts to the episode's end
 (:func:`torchrl_sketch.training.lookahead.lookahead_policy`).
 
 Categories the classifier was not trained on have no ``Theta``: their classifier-phase rewards
@@ -126,19 +126,20 @@ def evaluate_agent(
     theta = KnownCategoryTheta(classifier, categories, device)
     env = instantiate(cfg.env, references=references, theta=theta, batch_size=len(drawings), device=device)
 
-    candidates = int(cfg.eval.lookahead_candidates)
+    candidates, planned_moves = int(cfg.eval.lookahead_candidates), cfg.eval.lookahead_moves
     agent_actor = load_agent(checkpoint, device)
-    agent = run_episodes(env, lookahead_policy(agent_actor, env, candidates))
+    agent = run_episodes(env, lookahead_policy(agent_actor, env, candidates, planned_moves))
     expert = run_episodes(env, expert_policy(make_expert(cfg, references, drawings)))
     # The network before Double-DQN, acting as the agent acts (revisit mask, lookahead).
     before = (run_episodes(env, lookahead_policy(load_agent(pretrained, device, avoid_revisits=avoids_revisits(agent_actor)),
-                                                 env, candidates))
+                                                 env, candidates, planned_moves))
               if pretrained is not None else None)
 
     sketches = _sketch_records(drawings, agent, expert, before)
     trained_on = trained.get("categories") or list(cfg.data.train_categories)
     rows = table3.category_rows(sketches, categories, trained_on, category_figures)
-    planning = f", each move the best of {candidates} by rollouts" if candidates > 1 else ""
+    which_moves = "each move" if planned_moves is None else f"each of the first {planned_moves} moves"
+    planning = f", {which_moves} the best of {candidates} by rollouts" if candidates > 1 else ""
     title = f"Table 3: {Path(checkpoint).name}{planning}, {len(drawings)} test sketches"
     table3.write_csv(out_dir / "table3.csv", rows, table3.COLUMNS)
     table3.write_markdown(out_dir / "table3.md", rows, title)
@@ -153,6 +154,7 @@ def evaluate_agent(
         "classifier": None if classifier is None else str(classifier),
         "classifier_categories": theta.known,
         "lookahead_candidates": candidates,
+        "lookahead_moves": planned_moves if candidates > 1 else None,
         "sketches": len(drawings),
         "all_sketches": {column: _sketch_mean(sketches, column) for column in table3.MEASURED_COLUMNS},
         "train_mean": by_name.get(table3.MEAN_ROWS["train"]),

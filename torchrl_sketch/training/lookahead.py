@@ -39,30 +39,37 @@ class RolloutLookahead(TensorDictModuleBase):
     where candidates are played out. ``actor`` is a greedy ``QValueActor`` whose argmax follows
     ``"action_mask"``; it is called in eval mode and not trained here. The rollout of the move made
     is the agent's own continuation from the next state, so it is kept as the next move's own
-    candidate and only the other ``candidates - 1`` are played out. Keeps the return gained by each
-    move in :attr:`move_gains` (0 where the improved choice is the agent's own).
+    candidate and only the other ``candidates - 1`` are played out. With ``moves`` set, only each
+    episode's first ``moves`` moves are improved; after them the agent follows the continuation of
+    the last move made, which is its own greedy play. Keeps the return gained by each move in
+    :attr:`move_gains` (0 where the improved choice is the agent's own).
     """
 
-    def __init__(self, actor, episodes: SketchEnv, branches_for: Callable[[int], SketchEnv], candidates: int) -> None:
+    def __init__(self, actor, episodes: SketchEnv, branches_for: Callable[[int], SketchEnv], candidates: int,
+                 moves: int | None = None) -> None:
         super().__init__()
         if candidates < 1:
             raise ValueError(f"candidates must be >= 1, got {candidates}")
+        if moves is not None and moves < 1:
+            raise ValueError(f"moves must be >= 1 (None: every move), got {moves}")
         self.in_keys, self.out_keys = list(actor.in_keys), ["action", "agent_action", "lookahead_gain"]
-        self.actor, self.episodes, self.candidates = actor, episodes, int(candidates)
+        self.actor, self.episodes, self.candidates, self.moves = actor, episodes, int(candidates), moves
         self.branches_for, self.branches = branches_for, {}
+        self.move = 0  # moves made since the episodes started
         self.move_gains: list[torch.Tensor] = []  # [B] per move, on the episodes' device (no sync per move)
         self.continuation = None  # (rewards, actions) [B, 1, L] of the agent from the current state on
 
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        values = self.actor(tensordict.clone(False))["action_value"].float()
-        values = values.masked_fill(~tensordict["action_mask"], -float("inf"))
         if self.continuation is None:  # the episodes' first move
-            self.continuation = self.rollouts(values.argmax(1, keepdim=True))
+            self.move, self.continuation = 0, self.rollouts(self.masked_values(tensordict).argmax(1, keepdim=True))
+        planned = self.moves is None or self.move < self.moves
+        self.move += 1
         own_rewards, own_actions = self.continuation
         own = own_actions[:, :, 0]  # the agent's own choice: what its continuation makes first
         rewards, actions = own_rewards, own_actions
-        if self.candidates > 1:
+        if self.candidates > 1 and planned:
+            values = self.masked_values(tensordict)
             others = values.scatter(1, own, -float("inf")).topk(self.candidates - 1, dim=1).indices
             other_rewards, other_actions = self.rollouts(others)
             rewards, actions = torch.cat([own_rewards, other_rewards], 1), torch.cat([own_actions, other_actions], 1)
@@ -76,6 +83,11 @@ class RolloutLookahead(TensorDictModuleBase):
         more = chosen_actions.shape[1] > 1
         self.continuation = (chosen_rewards[:, None, 1:], chosen_actions[:, None, 1:]) if more else None
         return tensordict
+
+    def masked_values(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """The actor's Q-values ``[B, A]`` of the observation, -inf where ``"action_mask"`` rules a move out."""
+        values = self.actor(tensordict.clone(False))["action_value"].float()
+        return values.masked_fill(~tensordict["action_mask"], -float("inf"))
 
     @property
     def changed_gains(self) -> torch.Tensor:
@@ -137,11 +149,14 @@ def planning_env(env: SketchEnv, num_envs: int) -> SketchEnv:
                      carry_keys=env.carry_keys)
 
 
-def lookahead_policy(actor, env: SketchEnv, candidates: int):
-    """How an agent acts in ``env``: greedily (``actor`` itself) for ``candidates == 1``, else improved at
-    every move by rollouts of its top ``candidates`` actions in :func:`planning_env` copies of ``env``
-    (:class:`RolloutLookahead`; it costs ``candidates - 1`` rollouts to the episode's end per move).
-    The episodes must all start together, as :func:`~torchrl_sketch.envs.rollout.run_episodes` starts them."""
+def lookahead_policy(actor, env: SketchEnv, candidates: int, moves: int | None = None):
+    """How an agent acts in ``env``: greedily (``actor`` itself) for ``candidates == 1``, else improved by
+    rollouts of its top ``candidates`` actions in :func:`planning_env` copies of ``env`` at every move, or
+    at each episode's first ``moves`` moves (:class:`RolloutLookahead`; it costs ``candidates - 1``
+    rollouts to the episode's end per improved move). The episodes must all start together, as
+    :func:`~torchrl_sketch.envs.rollout.run_episodes` starts them."""
     if candidates < 1:
         raise ValueError(f"lookahead candidates must be >= 1 (1: the greedy agent), got {candidates}")
-    return actor if candidates == 1 else RolloutLookahead(actor, env, lambda size: planning_env(env, size), candidates)
+    if candidates == 1:
+        return actor
+    return RolloutLookahead(actor, env, lambda size: planning_env(env, size), candidates, moves)
