@@ -371,6 +371,9 @@ def test_a_state_moved_one_pixel_draws_the_same_moves_one_pixel_away():
     at_the_edge = SketchEnv(line_references([(M - 1, 40), (M - 1, 50)]), 1, pixel_strokes=20, total_strokes=20)
     at_the_edge.reset(TensorDict(reference_index=torch.tensor([0]), batch_size=[1]))
     assert at_the_edge.movable(-1, 0).tolist() == [True] and at_the_edge.movable(1, 0).tolist() == [False]
+    beside = SketchEnv(line_references([(M - 2, 40), (M - 2, 50)]), 1, pixel_strokes=20, total_strokes=20)
+    with pytest.raises(ValueError, match=r"environments \[0\] off the 84x84 canvas"):
+        beside.copy_moved(at_the_edge, 1, 0)
     edge = torch.zeros(2, M, M, dtype=torch.uint8)
     edge[1, 40, M - 1] = 1
     with pytest.raises(ValueError, match=r"takes ink off the 84x84 canvas in rows \[1\]"):

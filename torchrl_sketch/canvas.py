@@ -222,26 +222,26 @@ def unpack_canvas(packed: torch.Tensor, canvas_size: int = CANVAS_SIZE, dtype: t
 
 
 def _moved_images(packed: torch.Tensor, dx: int, dy: int, canvas_size: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """The unpacked canvases ``[B, M, M]`` and the same moved ``dx`` right and ``dy`` down, cut at the edges."""
+    """The unpacked canvases ``[B, M, M]`` moved ``dx`` right and ``dy`` down, cut at the edges, and bool
+    ``[B]``: whether each kept all its ink."""
     images = unpack_canvas(packed, canvas_size)
     moved = torch.zeros_like(images)
     width = canvas_size - abs(dx), canvas_size - abs(dy)
     moved[:, max(dy, 0):max(dy, 0) + width[1], max(dx, 0):max(dx, 0) + width[0]] = \
         images[:, max(-dy, 0):max(-dy, 0) + width[1], max(-dx, 0):max(-dx, 0) + width[0]]
-    return images, moved
+    return moved, images.sum((1, 2), dtype=torch.int64) == moved.sum((1, 2), dtype=torch.int64)
 
 
 def keeps_ink(packed: torch.Tensor, dx: int, dy: int, canvas_size: int = CANVAS_SIZE) -> torch.Tensor:
     """bool ``[B]``: whether moving each packed canvas ``dx`` pixels right and ``dy`` down keeps all its ink."""
-    images, moved = _moved_images(packed, dx, dy, canvas_size)
-    return images.sum((1, 2), dtype=torch.int64) == moved.sum((1, 2), dtype=torch.int64)
+    return _moved_images(packed, dx, dy, canvas_size)[1]
 
 
 def translate_packed(packed: torch.Tensor, dx: int, dy: int, canvas_size: int = CANVAS_SIZE) -> torch.Tensor:
     """Packed canvases ``[B, ceil(M*M/8)]`` moved ``dx`` pixels right and ``dy`` down. Refuses, naming the
     rows, canvases whose ink the move would take off the canvas, so a moved canvas holds all of its ink."""
-    images, moved = _moved_images(packed, dx, dy, canvas_size)
-    lost = (images.sum((1, 2), dtype=torch.int64) != moved.sum((1, 2), dtype=torch.int64)).nonzero().flatten().tolist()
+    moved, kept = _moved_images(packed, dx, dy, canvas_size)
+    lost = (~kept).nonzero().flatten().tolist()
     if lost:
         raise ValueError(f"moving by ({dx}, {dy}) pixels takes ink off the {canvas_size}x{canvas_size} canvas "
                          f"in rows {lost[:10]}{' ...' if len(lost) > 10 else ''}; expected ink at least "

@@ -333,22 +333,24 @@ class SketchEnv(EnvBase):
         default) moved ``dx`` pixels right and ``dy`` down (canvas, pen, visited positions), over this env's
         reference ``i``, which must be that environment's reference moved as much
         (:func:`~torchrl_sketch.data.translate_references`). The step, the pen's state and the squared error
-        carry over: a move that keeps all the ink on the canvas keeps the error too. Refuses a move that
-        takes the pen or ink off the canvas (:meth:`movable` says where it would)."""
+        carry over: a move that keeps all the ink on the canvas keeps the error too. Refuses, naming them,
+        environments that :meth:`movable` says cannot be moved."""
         rows = torch.arange(source.batch_size[0]) if rows is None else rows.cpu()
         if self.batch_size[0] != len(rows) or len(self.references) != len(rows):
             raise ValueError(f"copy_moved needs {len(rows)} environments over {len(rows)} references (one per "
                              f"row of the source), got {self.batch_size[0]} over {len(self.references)}")
         state, origin, size = self._state, source.episode, self.canvas_size
+        stuck = rows[~source.movable(dx, dy).cpu()[rows]].tolist()
+        if stuck:
+            raise ValueError(f"moving by ({dx}, {dy}) pixels takes the pen, ink or visited positions of the source's "
+                             f"environments {stuck[:10]} off the {size}x{size} canvas; expected those that "
+                             "movable() allows")
         take = {name: getattr(origin, name).index_select(0, rows.to(origin.pen.device))
                 for name in ("pen", "canvas", "visited", "pen_down", "step_count", "error")}
-        pen = take["pen"] + torch.tensor([dx, dy], device=origin.pen.device)
-        if bool(((pen < 0) | (pen >= size)).any()):
-            raise ValueError(f"moving by ({dx}, {dy}) pixels takes the pen off the {size}x{size} canvas")
         self._follow_references(torch.arange(len(rows), device=self.device))
         state.canvas = canvas.translate_packed(take["canvas"], dx, dy, size).to(self.device)
         state.visited = canvas.translate_packed(take["visited"], dx, dy, size).to(self.device)
-        state.pen = pen.to(self.device)
+        state.pen = (take["pen"] + torch.tensor([dx, dy], device=origin.pen.device)).to(self.device)
         for name in ("pen_down", "step_count", "error"):
             setattr(state, name, take[name].to(self.device))
 

@@ -34,7 +34,7 @@ from torchrl_sketch.models.qnet import load_agent
 from torchrl_sketch.precision import use_bf16
 from torchrl_sketch.runs import load_checkpoint
 from torchrl_sketch.training.common import evaluation_references
-from torchrl_sketch.training.lookahead import RolloutLookahead
+from torchrl_sketch.training.lookahead import RolloutLookahead, masked_q_values
 
 OFFSETS = {"right": (1, 0), "down": (0, 1)}
 
@@ -67,9 +67,7 @@ def advantage_transfer(agent_path, candidates: int = 8, moves: Sequence[int] = (
             episodes, make = started(references)
             for _ in range(move):
                 episodes.advance(actor(episodes.observe())["action"])
-            observation = episodes.observe()
-            values = actor(observation.clone(False))["action_value"].float()
-            actions = values.masked_fill(~observation["action_mask"], -float("inf")).topk(candidates, dim=1).indices
+            actions = masked_q_values(actor, episodes.observe()).topk(candidates, dim=1).indices
             own = returns(episodes, make, actions)  # column 0: the agent's own choice
             row = {"best_gain": float((own.max(1).values - own[:, 0]).mean())}
             for name, (dx, dy) in OFFSETS.items():  # the sketches whose pen and ink stay on the canvas

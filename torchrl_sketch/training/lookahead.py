@@ -61,15 +61,18 @@ class RolloutLookahead(TensorDictModuleBase):
 
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        if self.continuation is None:  # the episodes' first move
-            self.move, self.continuation = 0, self.rollouts(self.masked_values(tensordict).argmax(1, keepdim=True))
-        planned = self.moves is None or self.move < self.moves
+        first = self.continuation is None  # the episodes' first move
+        if first:
+            self.move = 0
+        planned = self.candidates > 1 and (self.moves is None or self.move < self.moves)
         self.move += 1
+        values = masked_q_values(self.actor, tensordict) if first or planned else None
+        if first:
+            self.continuation = self.rollouts(values.argmax(1, keepdim=True))
         own_rewards, own_actions = self.continuation
         own = own_actions[:, :, 0]  # the agent's own choice: what its continuation makes first
         rewards, actions = own_rewards, own_actions
-        if self.candidates > 1 and planned:
-            values = self.masked_values(tensordict)
+        if planned:
             others = values.scatter(1, own, -float("inf")).topk(self.candidates - 1, dim=1).indices
             other_rewards, other_actions = self.rollouts(others)
             rewards, actions = torch.cat([own_rewards, other_rewards], 1), torch.cat([own_actions, other_actions], 1)
@@ -83,11 +86,6 @@ class RolloutLookahead(TensorDictModuleBase):
         more = chosen_actions.shape[1] > 1
         self.continuation = (chosen_rewards[:, None, 1:], chosen_actions[:, None, 1:]) if more else None
         return tensordict
-
-    def masked_values(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """The actor's Q-values ``[B, A]`` of the observation, -inf where ``"action_mask"`` rules a move out."""
-        values = self.actor(tensordict.clone(False))["action_value"].float()
-        return values.masked_fill(~tensordict["action_mask"], -float("inf"))
 
     @property
     def changed_gains(self) -> torch.Tensor:
@@ -117,6 +115,13 @@ class RolloutLookahead(TensorDictModuleBase):
             reward, done = branches.advance(actions[-1])
             rewards.append(reward.squeeze(1))
         return (torch.stack(rewards, 1).reshape(batch, count, -1), torch.stack(actions, 1).reshape(batch, count, -1))
+
+
+def masked_q_values(actor, tensordict: TensorDictBase) -> torch.Tensor:
+    """``actor``'s Q-values ``[B, A]`` (float32) of the observation, -inf where ``"action_mask"`` rules a
+    move out: the candidates' ranking, whose argmax is the agent's own move."""
+    values = actor(tensordict.clone(False))["action_value"].float()
+    return values.masked_fill(~tensordict["action_mask"], -float("inf"))
 
 
 def decisive_labels(episodes: TensorDictBase, min_return_gain: float, source: object = "the episodes") -> torch.Tensor:
