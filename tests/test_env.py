@@ -16,6 +16,7 @@ from torchrl.envs.utils import check_env_specs
 from torchrl_sketch import canvas
 from torchrl_sketch.data import PAPER_CATEGORIES, build_references, load_category, translate_references
 from torchrl_sketch.envs import GYM_ID, SketchEnv, expand_observation
+from torchrl_sketch.envs.observation import translated_at_random
 
 torch.set_num_threads(1)
 M = canvas.CANVAS_SIZE
@@ -378,3 +379,44 @@ def test_a_state_moved_one_pixel_draws_the_same_moves_one_pixel_away():
     edge[1, 40, M - 1] = 1
     with pytest.raises(ValueError, match=r"takes ink off the 84x84 canvas in rows \[1\]"):
         canvas.translate_packed(canvas.pack_canvas(edge), 1, 0)
+
+
+def test_a_random_shift_moves_each_transition_as_one_sketch():
+    """``translated_at_random`` (``dqn.max_shift``): each replayed transition is moved by its own shift,
+    state and next state alike, and so is exactly the transition of the sketch drawn that much further
+    over: the same ink, the same local patch, the global planes translated. No ink or pen crosses an
+    edge, the shifts stay within ``max_shift``, the same generator seed moves the same way, and a
+    shift of 0 leaves the batch as it was."""
+    references = real_references()
+    count = len(references)
+    env = SketchEnv(references, count, pixel_strokes=20, total_strokes=20, seed=0)
+    td = env.reset(TensorDict(reference_index=torch.arange(count), batch_size=[count]))
+    generator = torch.Generator().manual_seed(0)
+    for _ in range(6):
+        action = torch.randint(canvas.NUM_ACTIONS, (count,), generator=generator)
+        transition = env.step(td.set("action", action))
+        td = transition["next"].clone()
+    moved = translated_at_random(transition, 3, torch.Generator().manual_seed(1))
+    shift = moved["pen"] - transition["pen"]
+    assert torch.equal(moved["next", "pen"] - transition["next", "pen"], shift), "the next state moves with its state"
+    assert shift.abs().max() <= 3 and (shift != 0).any(1).float().mean() > 0.5
+    for row, (dx, dy) in enumerate(shift.tolist()):
+        for prefix in ((), ("next",)):
+            for key in ("canvas", "reference"):
+                expected = canvas.translate_packed(transition[(*prefix, key)][row : row + 1], dx, dy)
+                assert torch.equal(moved[(*prefix, key)][row : row + 1], expected), (row, prefix, key)
+    before, after = (expand_observation(t, local_reference=True, remaining_ink=True) for t in (transition, moved))
+    assert torch.equal(after[1], before[1]), "the local patches around the pen are the same"
+    row, (dx, dy) = 0, shift[0].tolist()
+    assert (dx, dy) != (0, 0) and torch.equal(after[0][row, :2].roll((-dy, -dx), (-2, -1)), before[0][row, :2])
+    again = translated_at_random(transition, 3, torch.Generator().manual_seed(1))
+    assert torch.equal(again["pen"], moved["pen"]) and torch.equal(again["canvas"], moved["canvas"])
+    unmoved = translated_at_random(transition, 0, torch.Generator().manual_seed(1))
+    assert all(torch.equal(unmoved[key], transition[key]) for key in ("canvas", "reference", "pen"))
+
+    at_the_edge = SketchEnv(line_references([(M - 1, 40), (M - 1, 50)]), 1, pixel_strokes=20, total_strokes=20)
+    edge = at_the_edge.reset(TensorDict(reference_index=torch.tensor([0]), batch_size=[1]))
+    edge_generator = torch.Generator().manual_seed(2)
+    shifts = torch.cat([translated_at_random(edge, 3, edge_generator)["pen"] - edge["pen"] for _ in range(64)])
+    assert shifts[:, 0].max() == 0 and shifts[:, 0].min() == -3, "ink on the right edge only moves left"
+    assert set(shifts[:, 1].tolist()) == {-3, -2, -1, 0, 1, 2, 3}

@@ -9,7 +9,7 @@ from tensordict import TensorDict
 from torchrl_sketch.config import compose_config
 from torchrl_sketch.data import PAPER_CATEGORIES, build_references, load_category
 from torchrl_sketch.envs import SketchEnv
-from torchrl_sketch.evaluation import advantage_transfer, label_fit, lookahead
+from torchrl_sketch.evaluation import advantage_transfer, label_fit, lookahead, shift_consistency
 from torchrl_sketch.models import QNetwork, make_qvalue_actor
 from torchrl_sketch.runs import load_checkpoint
 from torchrl_sketch.train import resolve_checkpoint
@@ -206,8 +206,22 @@ def test_double_dqn_learns_from_the_agents_improved_episodes(tmp_path):
     for row in moved["moves"].values():
         assert row["best_gain"] >= 0
         for name in advantage_transfer.OFFSETS:
-            assert row[name]["gain_of_its_best"] <= row["best_gain"] + 1e-4
+            assert row[name]["gain_of_its_best"] <= row[name]["best_gain"] + 1e-4, "over the sketches with a copy"
             assert 0 < row[name]["sketches"] <= len(PAPER_CATEGORIES)
+    # Its moves and drawings one pixel away; with the global stream's features zeroed, the network sees
+    # only the patch around the pen and the time, which a move leaves as they are: it makes the same moves.
+    agent = tmp_path / "checkpoints/dqn_last.pt"
+    consistency = shift_consistency.main([str(agent), "--per-category", "1"])
+    assert consistency["sketches"] == len(PAPER_CATEGORIES) and 0 < consistency["asked"] <= 1
+    assert 0 <= consistency["agreement"] <= 1 and set(consistency["moved_similarity"]) == set(shift_consistency.OFFSETS)
+    state = load_checkpoint(agent)
+    last_convolution = [key for key in state["actor"] if "global_network.4." in key]
+    assert len(last_convolution) == 2, "its weight and bias"
+    for key in last_convolution:
+        state["actor"][key] = torch.zeros_like(state["actor"][key])
+    torch.save(state, tmp_path / "local_only.pt")
+    local_only = shift_consistency.main([str(tmp_path / "local_only.pt"), "--per-category", "1"])
+    assert local_only["agreement"] == 1.0 and local_only["agreement_gaining"] == 1.0
 
 
 @pytest.mark.usefixtures("quickdraw_root")

@@ -180,14 +180,15 @@ def test_same_seed_gives_the_same_agent(tmp_path):
 
 @pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
 def test_smoke_pipeline_with_dagger_and_every_dqfd_switch(tmp_path):
-    """The shipped recipe's pieces end to end at toy size: DAgger pre-training, calibration, margin, demonstrations."""
+    """The shipped recipe's pieces end to end at toy size: DAgger pre-training, calibration, margin, demonstrations,
+    the random shift of samples and replayed transitions."""
     process = run_train(tmp_path, "pretrain.source=dagger", "pretrain.dagger.iterations=2",
                         "pretrain.dagger.rollouts_per_iteration=4", "model.local_reference=true", "model.remaining_ink=true",
                         "model.time_features=true", "dqn.n_steps=3", "dqn.margin.weight=10", "dqn.margin.agent_weight=10",
                         "dqn.margin.agent_weight_end=0", "dqn.eval.keep_best=true", "dqn.demonstrations.share=0.25",
                         "dqn.demonstrations.episodes=4", "dqn.calibration.enabled=true", "dqn.warmup_frames=64",
                         "pretrain.dagger.refine.runs=1", "pretrain.dagger.refine.iterations=1",
-                        "pretrain.dagger.refine.epochs=10", "stages.evaluate=false")
+                        "pretrain.dagger.refine.epochs=10", "pretrain.max_shift=3", "dqn.max_shift=3", "stages.evaluate=false")
     output, _ = process.communicate(timeout=600)
     assert process.returncode == 0, output
     assert sorted(p.name for p in (tmp_path / "dagger").iterdir()) == ["iteration_0.pt", "iteration_1.pt"]

@@ -218,6 +218,7 @@ class PretrainConfig:
     references_per_refresh: int = MISSING
     refresh_every: int = MISSING
     style: StrokeStyleConfig = MISSING
+    max_shift: int = MISSING
     log_interval: int = MISSING
     checkpoint_interval: int = MISSING
     progress: bool = MISSING
@@ -331,6 +332,7 @@ class DQNConfig:
     munchausen: MunchausenConfig = MISSING
     guide: GuideConfig = MISSING
     restart: RestartConfig = MISSING
+    max_shift: int = MISSING
     checkpoint_interval: int = MISSING
     eval: DQNEvalConfig = MISSING
 
@@ -569,7 +571,7 @@ POSITIVE = (
 NON_NEGATIVE = (
     "data.margin", "dqn.warmup_frames", "dqn.td_weight", "dqn.anchor_weight", "dqn.state_value.fit_steps", "dqn.margin.weight", "dqn.margin.agent_weight",
     "dqn.margin.agent_weight_end", "dqn.margin.margin", "dqn.calibration.ridge", "dqn.prioritized.alpha",
-    "dqn.self_imitation.weight", "dqn.guide.horizon", "dqn.guide.horizon_end", "env.step_penalty", "env.pixel_strokes", "dqn.pixel_strokes", "collector.init_random_frames",
+    "dqn.self_imitation.weight", "dqn.guide.horizon", "dqn.guide.horizon_end", "dqn.max_shift", "pretrain.max_shift", "env.step_penalty", "env.pixel_strokes", "dqn.pixel_strokes", "collector.init_random_frames",
     "collector.num_workers", "classifier.train.weight_decay", "classifier.augment.max_shift",
     "classifier.augment.stroke_jitter", "classifier.augment.max_scale", "classifier.augment.max_rotation_deg",
     "pretrain.style.long_move_bias", "pretrain.dagger.refine.runs", "batching.redraw.quiet_ms", "batching.redraw.max_wait_ms",

@@ -72,3 +72,6 @@ restart:                    # resets into the agent's own failures, beyond the p
   share: 0.0                # this probability (0: off) from a state of a recent agent episode that ended with ink
   per_episode: 8            # left, canvas, pen and step count as they were; that many states kept of each failed
   capacity: 2000            # episode (uniform over those right after an inking move), the latest capacity in all
+max_shift: 0                # random-shift augmentation (DrQ, Kostrikov et al. 2021), beyond the paper: every replayed
+                            # transition moved by up to this many pixels each way, canvas, reference and pen together
+                            # (envs/observation.py translated_at_random); 0: off

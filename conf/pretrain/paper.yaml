@@ -17,6 +17,8 @@ style:                      # what random references look like (torchrl_sketch.t
   lift_probability: 0.05    # per pen-down move: lift the pen and jump to a random point
   turn_probability: 0.3     # per pen-down move: new direction instead of repeating the last move
   long_move_bias: 2.0       # new moves drawn with weight max(|dx|, |dy|) ** long_move_bias
+max_shift: 0                # random-shift augmentation, beyond the paper: every sample moved by up to this many pixels
+                            # each way, canvas, reference and pen together, its action the same (dqn.max_shift); 0: off
 log_interval: 100           # epochs between train/* metric rows
 checkpoint_interval: 1000   # epochs between atomic resumable checkpoints
 progress: true              # tqdm progress bar

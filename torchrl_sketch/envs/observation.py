@@ -103,3 +103,71 @@ def local_patch(image: torch.Tensor, pen: torch.Tensor, patch_size: int = canvas
     patch = flat_image.gather(-1, flat_index.reshape(*flat_index.shape[:-2], -1))
     patch = patch.reshape(*flat_index.shape)
     return patch * inside
+
+
+
+def translated_at_random(td: TensorDictBase, max_shift: int, generator: torch.Generator,
+                         canvas_size: int = canvas.CANVAS_SIZE) -> TensorDictBase:
+    """The same states, each moved by its own random whole-pixel shift of at most ``max_shift`` each way.
+
+    Random-shift augmentation (DrQ, Kostrikov et al. 2021) made exact for this environment: moving the
+    canvas, the reference and the pen together gives the state of the same sketch drawn that much
+    further over, whose correct moves, rewards and local patch are the same (the actions are relative
+    to the pen). A transition's next state (``"next"``, where ``td`` has one) moves with it, so a replayed
+    transition stays a transition of the moved sketch. Each sample's shift is drawn uniformly from the
+    range that keeps its ink, in both states, and its pen on the canvas (:func:`shift_range`), so
+    nothing is cut off at an edge. The stride-4 global convolutions see a one-pixel move as a different
+    image; trained on moved copies, the network cannot tie its choices to where on that stride the
+    sketch happens to lie.
+    """
+    shifts = []
+    for low, high in shift_range(td, max_shift, canvas_size):
+        draw = torch.rand(len(low), generator=generator).to(low.device)
+        shifts.append(low + (draw * (high - low + 1)).long().minimum(high - low))
+    return translated(td, *shifts, canvas_size)
+
+
+def shift_range(td: TensorDictBase, max_shift: int, canvas_size: int = canvas.CANVAS_SIZE
+                ) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """Per axis (x, then y), the lowest and highest shifts ``[B]`` within ``max_shift`` that keep each
+    state's ink (canvas and reference, and its next state's where ``td`` has one) and pen on the canvas."""
+    prefixes = _state_prefixes(td)
+    ink = torch.stack([canvas.unpack_canvas(td.get((*prefix, key)), canvas_size) for prefix in prefixes
+                       for key in ("canvas", "reference")]).amax(0).bool()  # [B, M, M]
+    pens = torch.stack([td.get((*prefix, "pen")) for prefix in prefixes])  # [P, B, 2] as (x, y)
+    index = torch.arange(canvas_size, device=ink.device)
+    ranges = []
+    for axis, occupied in ((0, ink.any(1)), (1, ink.any(2))):  # x: the occupied columns, y: the rows
+        first = torch.where(occupied, index, canvas_size).amin(1).minimum(pens[..., axis].amin(0))
+        last = torch.where(occupied, index, -1).amax(1).maximum(pens[..., axis].amax(0))
+        ranges.append(((-first).clamp(min=-max_shift), (canvas_size - 1 - last).clamp(max=max_shift)))
+    return ranges
+
+
+def translated(td: TensorDictBase, dx: torch.Tensor, dy: torch.Tensor, canvas_size: int = canvas.CANVAS_SIZE
+               ) -> TensorDictBase:
+    """``td`` with state ``b`` (and its next state, where there is one) moved ``dx[b]`` pixels right and
+    ``dy[b]`` down: canvas, reference and pen; ink moved past an edge is cut (:func:`shift_range` says
+    which shifts keep it)."""
+    moved = td.clone(False)
+    for prefix in _state_prefixes(td):
+        for key in ("canvas", "reference"):
+            image = canvas.unpack_canvas(td.get((*prefix, key)), canvas_size)
+            moved.set((*prefix, key), canvas.pack_canvas(_shifted(image, dx, dy)))
+        moved.set((*prefix, "pen"), td.get((*prefix, "pen")) + torch.stack([dx, dy], dim=-1))
+    return moved
+
+
+def _state_prefixes(td: TensorDictBase) -> list[tuple[str, ...]]:
+    """Where ``td`` keeps its states: the top level, and ``"next"`` for a transition."""
+    return [()] + ([("next",)] if "next" in td else [])
+
+
+def _shifted(images: torch.Tensor, dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
+    """``images [B, M, M]``, image ``b`` moved ``dx[b]`` right and ``dy[b]`` down, zeros coming in."""
+    size = images.shape[-1]
+    index = torch.arange(size, device=images.device)
+    rows, cols = index - dy.unsqueeze(1), index - dx.unsqueeze(1)  # [B, M]: where each pixel comes from
+    inside = ((rows >= 0) & (rows < size)).unsqueeze(2) & ((cols >= 0) & (cols < size)).unsqueeze(1)
+    batch = torch.arange(len(images), device=images.device).view(-1, 1, 1)
+    return images[batch, rows.clamp(0, size - 1).unsqueeze(2), cols.clamp(0, size - 1).unsqueeze(1)] * inside

@@ -5,8 +5,8 @@ Greedy episodes on a fixed list of references come from :func:`torchrl_sketch.en
 together behind :func:`evaluate_agent` (``python -m torchrl_sketch.evaluate``); ``layer_changes``
 splits a training stage's change to its start network by layer; ``lookahead`` measures what one step
 of policy iteration by the agent's own rollouts would add to it, ``advantage_transfer`` whether
-that gain survives moving the sketch one pixel, and ``label_fit`` how much of a run's
-demonstrations its agents make.
+that gain survives moving the sketch one pixel, ``shift_consistency`` whether the agent's own moves
+and drawings do, and ``label_fit`` how much of a run's demonstrations its agents make.
 """
 
 from torchrl_sketch.evaluation.report import evaluate_agent, write_learning_curve

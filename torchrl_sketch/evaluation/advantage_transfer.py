@@ -10,8 +10,9 @@ down: the same sketch, the same drawing so far, the same pen. Per move it report
 
 - the return that the best of the ``K`` gains over the agent's own choice (what planning collects);
 - per copy, the correlation of the ``K`` actions' advantages (return minus the mean of the ``K``) in
-  the episode and in the copy, and what the action best in the copy gains in the episode. A sketch
-  whose pen or ink the move would take off the canvas has no copy; the copies made are counted.
+  the episode and in the copy, and what the action best in the copy gains in the episode (beside the
+  best action's gain over the same sketches). A sketch whose pen or ink the move would take off the
+  canvas has no copy; the copies made are counted.
 
 A gain that a network could learn from the sketch holds in a copy one pixel away: the copy's best
 action also gains in the episode. A gain that exists only at the exact pixels (the greedy
@@ -24,16 +25,12 @@ import argparse
 from collections.abc import Sequence
 
 import torch
-from omegaconf import OmegaConf
 from tensordict import TensorDict
 
 from torchrl_sketch import canvas
 from torchrl_sketch.data import translate_references
 from torchrl_sketch.envs import SketchEnv
-from torchrl_sketch.models.qnet import load_agent
-from torchrl_sketch.precision import use_bf16
-from torchrl_sketch.runs import load_checkpoint
-from torchrl_sketch.training.common import evaluation_references
+from torchrl_sketch.training.common import run_agent
 from torchrl_sketch.training.lookahead import RolloutLookahead, masked_q_values
 
 OFFSETS = {"right": (1, 0), "down": (0, 1)}
@@ -43,11 +40,7 @@ def advantage_transfer(agent_path, candidates: int = 8, moves: Sequence[int] = (
                        per_category: int | None = None) -> dict:
     """Per move in ``moves``: the best of ``candidates``' gain, and per one-pixel copy the correlation of
     the advantages and the episode's gain from the copy's best action (both means over the sketches)."""
-    checkpoint = load_checkpoint(agent_path)
-    cfg = OmegaConf.create(checkpoint["config"])
-    actor = load_agent(agent_path, bf16=use_bf16(cfg), avoid_revisits=bool(checkpoint.get("avoid_revisits", False)))
-    per_category = int(cfg.dqn.eval.sketches_per_category) if per_category is None else per_category
-    references = evaluation_references(cfg, per_category)
+    cfg, actor, references = run_agent(agent_path, per_category)
     strokes, size = int(cfg.dqn.total_strokes), int(cfg.data.canvas_size)
 
     def started(bank):  # as the lookahead probe's: the similarity gain rewards every move
@@ -79,7 +72,8 @@ def advantage_transfer(agent_path, candidates: int = 8, moves: Sequence[int] = (
                                           (copy - copy.mean(1, keepdim=True)).flatten()])
                 best_there = here[torch.arange(len(kept)), copy.argmax(1)]
                 row[name] = {"sketches": len(kept), "correlation": float(torch.corrcoef(advantages)[0, 1]),
-                             "gain_of_its_best": float((best_there - here[:, 0]).mean())}
+                             "gain_of_its_best": float((best_there - here[:, 0]).mean()),
+                             "best_gain": float((here.max(1).values - here[:, 0]).mean())}
             result["moves"][move] = row
     return result
 

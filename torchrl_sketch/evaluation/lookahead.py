@@ -20,14 +20,10 @@ import time
 from collections.abc import Sequence
 
 import torch
-from omegaconf import OmegaConf
 
 from torchrl_sketch.envs import SketchEnv
 from torchrl_sketch.envs.rollout import Episodes, run_episodes
-from torchrl_sketch.models.qnet import load_agent
-from torchrl_sketch.precision import use_bf16
-from torchrl_sketch.runs import load_checkpoint
-from torchrl_sketch.training.common import evaluation_references
+from torchrl_sketch.training.common import run_agent
 from torchrl_sketch.training.lookahead import RolloutLookahead
 
 
@@ -42,11 +38,7 @@ def lookahead_gain(agent_path, candidates: int = 4, per_category: int | None = N
     """The greedy and the improved redraws of the run's validation sketches: each a :func:`summary`,
     the improved one with its share of changed moves, the share of those that gained at least
     ``min_return_gain`` and their share of all the return gained, and its seconds."""
-    checkpoint = load_checkpoint(agent_path)
-    cfg = OmegaConf.create(checkpoint["config"])
-    actor = load_agent(agent_path, bf16=use_bf16(cfg), avoid_revisits=bool(checkpoint.get("avoid_revisits", False)))
-    per_category = int(cfg.dqn.eval.sketches_per_category) if per_category is None else per_category
-    references = evaluation_references(cfg, per_category)
+    cfg, actor, references = run_agent(agent_path, per_category)
     strokes = int(cfg.dqn.total_strokes)
 
     def env(num_envs: int) -> SketchEnv:  # as the periodic evaluation's: the similarity gain rewards every move

@@ -1,19 +1,27 @@
-"""Pieces every training stage shares: its sketches, its expert, its periodic evaluation and its logger."""
+"""Pieces every training stage shares: its sketches, its expert, its periodic evaluation and its logger, and
+a trained run's agent on its validation sketches, which the probes of :mod:`torchrl_sketch.evaluation` read."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModuleBase
 from torchrl.record.loggers import Logger, get_logger
 
-from torchrl_sketch.data import Drawing, build_references, drawing_to_canvas, first_split_drawings, paper_train_drawings
+from torchrl_sketch.data import (
+    Drawing,
+    build_references,
+    drawing_to_canvas,
+    first_split_drawings,
+    paper_train_drawings,
+)
 from torchrl_sketch.envs import SketchEnv, run_episodes
 from torchrl_sketch.models import load_agent, make_qnetwork
 from torchrl_sketch.models.qnet import SketchQNetwork
 from torchrl_sketch.precision import use_bf16
+from torchrl_sketch.runs import load_checkpoint
 from torchrl_sketch.training.expert import SketchExpert, build_expert
 
 
@@ -45,6 +53,16 @@ def evaluation_references(cfg: DictConfig, per_category: int) -> TensorDict:
     """:func:`validation_drawings` as references, indexed in the train + test category order."""
     categories = [*cfg.data.train_categories, *cfg.data.test_categories]
     return build_references(validation_drawings(cfg, per_category), categories, cfg.data.canvas_size, cfg.data.margin)
+
+
+def run_agent(agent_path, per_category: int | None = None):
+    """An agent checkpoint's run config, its greedy actor as the run acted (precision, revisit mask), and
+    the run's validation sketches, ``per_category`` of each (default: as many as its periodic evaluation's)."""
+    checkpoint = load_checkpoint(agent_path)
+    cfg = OmegaConf.create(checkpoint["config"])
+    actor = load_agent(agent_path, bf16=use_bf16(cfg), avoid_revisits=bool(checkpoint.get("avoid_revisits", False)))
+    per_category = int(cfg.dqn.eval.sketches_per_category) if per_category is None else per_category
+    return cfg, actor, evaluation_references(cfg, per_category)
 
 
 def starting_network(cfg: DictConfig, checkpoint: Path | None, device) -> SketchQNetwork:

@@ -56,6 +56,7 @@ from torchrl_sketch import canvas
 from torchrl_sketch.config import DemonstrationSource, TrainedLayers, to_container
 from torchrl_sketch.envs import SketchEnv
 from torchrl_sketch.envs.episode_metrics import unfinished
+from torchrl_sketch.envs.observation import translated_at_random
 from torchrl_sketch.models import agent_state, load_classifier_reward
 from torchrl_sketch.models.qnet import OBSERVATION_KEYS, QNetwork, qvalue_actor_of
 from torchrl_sketch.runs import load_checkpoint, save_checkpoint
@@ -665,6 +666,8 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
                 if demo_buffer is not None:
                     parts.append(loss_rows(demo_buffer.sample(demo_share), float(dqn.margin.weight), True, 0.0))
                 sample = torch.cat(parts).to(device)
+                if dqn.max_shift:
+                    sample = translated_at_random(sample, int(dqn.max_shift), generator, env.canvas_size)
                 loss = loss_module(sample)
                 optimizer.zero_grad(set_to_none=True)
                 loss["loss"].backward()

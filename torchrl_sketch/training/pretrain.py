@@ -48,6 +48,7 @@ from torchrl.record.loggers import Logger
 from tqdm import tqdm
 
 from torchrl_sketch.config import PretrainSource, to_container
+from torchrl_sketch.envs.observation import translated_at_random
 from torchrl_sketch.models.qnet import (
     OBSERVATION_KEYS,
     SketchQNetwork,
@@ -76,11 +77,11 @@ from torchrl_sketch.training.random_strokes import (
 LAST_CHECKPOINT = "checkpoints/pretrain_last.pt"
 FINAL_CHECKPOINT = "checkpoints/pretrain.pt"
 
-_POOL_STREAM, _HELDOUT_STREAM, _ROLLOUT_STREAM = 0, 1, 2
+_POOL_STREAM, _HELDOUT_STREAM, _ROLLOUT_STREAM, _SHIFT_STREAM = 0, 1, 2, 3
 
 
 def _generator(seed: int, stream: int, index: int = 0) -> torch.Generator:
-    """An independent generator per ``(seed, stream, index)``: pools, held-out set, rollouts."""
+    """An independent generator per ``(seed, stream, index)``: pools, held-out set, rollouts, shifts."""
     state = np.random.SeedSequence([seed, stream, index]).generate_state(2, dtype=np.uint32)
     return torch.Generator().manual_seed(int(state[0]) << 32 | int(state[1]))
 
@@ -270,6 +271,9 @@ def run_pretraining(cfg: DictConfig, run_dir: Path) -> Path:
             pool_index = epoch // refresh_every
             samples, batches = pools.pool(pool_index, logger, epoch)
         batch = pools.batch(samples, batches[epoch % refresh_every])
+        if pretrain.max_shift:  # each epoch's shifts from its own generator: a resumed run moves the same way
+            batch = translated_at_random(batch, int(pretrain.max_shift), _generator(int(cfg.seed), _SHIFT_STREAM, epoch),
+                                         int(network.qnet.options["canvas_size"]))
         loss, correct = supervised_loss(network, batch)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
