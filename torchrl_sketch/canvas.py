@@ -225,11 +225,20 @@ def _moved_images(packed: torch.Tensor, dx: int, dy: int, canvas_size: int) -> t
     """The unpacked canvases ``[B, M, M]`` moved ``dx`` right and ``dy`` down, cut at the edges, and bool
     ``[B]``: whether each kept all its ink."""
     images = unpack_canvas(packed, canvas_size)
-    moved = torch.zeros_like(images)
-    width = canvas_size - abs(dx), canvas_size - abs(dy)
-    moved[:, max(dy, 0):max(dy, 0) + width[1], max(dx, 0):max(dx, 0) + width[0]] = \
-        images[:, max(-dy, 0):max(-dy, 0) + width[1], max(-dx, 0):max(-dx, 0) + width[0]]
+    shift = torch.full((len(images),), dx, device=images.device), torch.full((len(images),), dy, device=images.device)
+    moved = shift_images(images, *shift)
     return moved, images.sum((1, 2), dtype=torch.int64) == moved.sum((1, 2), dtype=torch.int64)
+
+
+def shift_images(images: torch.Tensor, dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
+    """``images [B, M, M]``, image ``b`` moved ``dx[b]`` pixels right and ``dy[b]`` down, zeros coming in
+    and pixels moved past an edge cut."""
+    size = images.shape[-1]
+    index = torch.arange(size, device=images.device)
+    rows, cols = index - dy.unsqueeze(1), index - dx.unsqueeze(1)  # [B, M]: where each pixel comes from
+    inside = ((rows >= 0) & (rows < size)).unsqueeze(2) & ((cols >= 0) & (cols < size)).unsqueeze(1)
+    batch = torch.arange(len(images), device=images.device).view(-1, 1, 1)
+    return images[batch, rows.clamp(0, size - 1).unsqueeze(2), cols.clamp(0, size - 1).unsqueeze(1)] * inside
 
 
 def keeps_ink(packed: torch.Tensor, dx: int, dy: int, canvas_size: int = CANVAS_SIZE) -> torch.Tensor:

@@ -105,7 +105,6 @@ def local_patch(image: torch.Tensor, pen: torch.Tensor, patch_size: int = canvas
     return patch * inside
 
 
-
 def translated_at_random(td: TensorDictBase, max_shift: int, generator: torch.Generator,
                          canvas_size: int = canvas.CANVAS_SIZE) -> TensorDictBase:
     """The same states, each moved by its own random whole-pixel shift of at most ``max_shift`` each way.
@@ -153,7 +152,7 @@ def translated(td: TensorDictBase, dx: torch.Tensor, dy: torch.Tensor, canvas_si
     for prefix in _state_prefixes(td):
         for key in ("canvas", "reference"):
             image = canvas.unpack_canvas(td.get((*prefix, key)), canvas_size)
-            moved.set((*prefix, key), canvas.pack_canvas(_shifted(image, dx, dy)))
+            moved.set((*prefix, key), canvas.pack_canvas(canvas.shift_images(image, dx, dy)))
         moved.set((*prefix, "pen"), td.get((*prefix, "pen")) + torch.stack([dx, dy], dim=-1))
     return moved
 
@@ -161,13 +160,3 @@ def translated(td: TensorDictBase, dx: torch.Tensor, dy: torch.Tensor, canvas_si
 def _state_prefixes(td: TensorDictBase) -> list[tuple[str, ...]]:
     """Where ``td`` keeps its states: the top level, and ``"next"`` for a transition."""
     return [()] + ([("next",)] if "next" in td else [])
-
-
-def _shifted(images: torch.Tensor, dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
-    """``images [B, M, M]``, image ``b`` moved ``dx[b]`` right and ``dy[b]`` down, zeros coming in."""
-    size = images.shape[-1]
-    index = torch.arange(size, device=images.device)
-    rows, cols = index - dy.unsqueeze(1), index - dx.unsqueeze(1)  # [B, M]: where each pixel comes from
-    inside = ((rows >= 0) & (rows < size)).unsqueeze(2) & ((cols >= 0) & (cols < size)).unsqueeze(1)
-    batch = torch.arange(len(images), device=images.device).view(-1, 1, 1)
-    return images[batch, rows.clamp(0, size - 1).unsqueeze(2), cols.clamp(0, size - 1).unsqueeze(1)] * inside
