@@ -221,7 +221,8 @@ def test_double_dqn_learns_from_the_agents_improved_episodes(tmp_path):
         state["actor"][key] = torch.zeros_like(state["actor"][key])
     torch.save(state, tmp_path / "local_only.pt")
     local_only = shift_consistency.main([str(tmp_path / "local_only.pt"), "--per-category", "1"])
-    assert local_only["agreement"] == 1.0 and local_only["agreement_gaining"] == 1.0
+    assert local_only["agreement"] == 1.0
+    assert local_only["gaining_moves"] == 0 or local_only["agreement_gaining"] == 1.0, "a zeroed agent may never gain"
 
 
 @pytest.mark.usefixtures("quickdraw_root")

@@ -90,7 +90,8 @@ def shift_consistency(agent_path, per_category: int | None = None) -> dict:
     return {
         "sketches": len(references),
         "agreement": float(agree.sum() / asked.sum()),
-        "agreement_gaining": float(agree[gaining].sum() / asked[gaining].sum()),
+        "agreement_gaining": float(agree[gaining].sum() / asked[gaining].sum()),  # nan: no move before a last gain
+        "gaining_moves": int(gaining.sum()),
         "asked": float(asked.float().mean() / len(OFFSETS)),
         "similarity": float(episodes.similarity.mean()),
         "moved_similarity": {name: float(value.mean()) for name, value in moved.items()},
