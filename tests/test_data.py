@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 
-from torchrl_sketch.config import compose_config
+from torchrl_sketch.config import ConfigError, compose_config
 from torchrl_sketch import canvas
 from torchrl_sketch.data import (
     PAPER_CATEGORIES,
@@ -21,6 +21,7 @@ from torchrl_sketch.data import (
     PAPER_TRAIN_CATEGORIES,
     Drawing,
     IterStats,
+    PLACEMENTS,
     MalformedDataWarning,
     UnknownCategoryError,
     available_categories,
@@ -33,6 +34,7 @@ from torchrl_sketch.data import (
     load_category,
     first_test_drawings,
     paper_train_drawings,
+    placed_references,
     rasterize,
     resolve_root,
     save_npz,
@@ -415,6 +417,31 @@ def test_a_composed_configs_train_validation_and_test_drawings_are_disjoint(quic
            (("train", train), ("validation", validation), ("test", test))}
     assert not (ids["train"] & ids["validation"] or ids["train"] & ids["test"] or ids["validation"] & ids["test"])
     assert all(split_of(k, cfg.data.test_fraction, cfg.data.val_fraction) == "validation" for k in ids["validation"])
+
+
+def test_a_multi_placement_evaluation_scores_each_validation_sketch_at_each_placement(quickdraw_root):
+    """``dqn.eval.placements=N`` evaluates every validation sketch at the first N placements within one
+    pixel, placement after placement: block k is block 0 moved by ``PLACEMENTS``' k-th offset, pen start
+    and ink together."""
+    from torchrl_sketch.training.common import evaluation_references
+
+    cfg = compose_config("train", ["+experiment=smoke", f"data.root={quickdraw_root}"])
+    once = evaluation_references(cfg, 2)
+    placed = evaluation_references(cfg, 2, 5)
+    assert len(placed) == 5 * len(once) and len(once) == 2 * 13
+    for block, (dx, dy) in enumerate(list(PLACEMENTS.values())[:5]):
+        copy = placed[block * len(once):(block + 1) * len(once)]
+        assert torch.equal(copy["start"], once["start"] + torch.tensor([dx, dy]))
+        assert torch.equal(copy["reference"], canvas.translate_packed(once["reference"], dx, dy))
+        assert torch.equal(copy["category"], once["category"])
+    assert list(PLACEMENTS)[:5] == ["unmoved", "right", "left", "down", "up"] and len(PLACEMENTS) == 9
+    assert len(set(PLACEMENTS.values())) == 9 and all(max(map(abs, shift)) <= 1 for shift in PLACEMENTS.values())
+    with pytest.raises(ValueError, match=r"placements=10: expected 1 to 9"):
+        placed_references(once, 10)
+    with pytest.raises(ConfigError) as error:
+        compose_config("train", ["dqn.eval.placements=0", "pretrain.eval.placements=3", "data.margin=0"])
+    assert "dqn.eval.placements=0: expected 1 to 9 placements within one pixel" in str(error.value)
+    assert "pretrain.eval.placements=3 with data.margin=0: a sketch moved one pixel would lose" in str(error.value)
 
 
 def test_references_are_opencv_lines_through_the_patch_sized_moves(quickdraw_root):

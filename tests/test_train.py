@@ -188,7 +188,8 @@ def test_smoke_pipeline_with_dagger_and_every_dqfd_switch(tmp_path):
                         "dqn.margin.agent_weight_end=0", "dqn.eval.keep_best=true", "dqn.demonstrations.share=0.25",
                         "dqn.demonstrations.episodes=4", "dqn.calibration.enabled=true", "dqn.warmup_frames=64",
                         "pretrain.dagger.refine.runs=1", "pretrain.dagger.refine.iterations=1",
-                        "pretrain.dagger.refine.epochs=10", "pretrain.max_shift=3", "dqn.max_shift=3", "stages.evaluate=false")
+                        "pretrain.dagger.refine.epochs=10", "pretrain.max_shift=3", "dqn.max_shift=3", "pretrain.eval.placements=2",
+                        "dqn.eval.placements=5", "stages.evaluate=false")
     output, _ = process.communicate(timeout=600)
     assert process.returncode == 0, output
     assert sorted(p.name for p in (tmp_path / "dagger").iterdir()) == ["iteration_0.pt", "iteration_1.pt"]

@@ -184,6 +184,7 @@ class PretrainEvalConfig:
     interval: int = MISSING
     heldout_references: int = MISSING
     sketches_per_category: int = MISSING
+    placements: int = MISSING
 
 
 @dataclass
@@ -303,6 +304,7 @@ class RestartConfig:
 class DQNEvalConfig:
     interval: int = MISSING
     sketches_per_category: int = MISSING
+    placements: int = MISSING
     keep_best: bool = MISSING
 
 
@@ -657,6 +659,17 @@ def validate(cfg: DictConfig) -> DictConfig:
         if not Path(file).is_file():
             errors.append(f"dqn.demonstrations.files[{index}]={file!r}: no such file; expected the "
                           "checkpoints/demonstrations.pt of an earlier Double-DQN run")
+    from torchrl_sketch.data.references import PLACEMENTS
+
+    margin = OmegaConf.select(cfg, "data.margin")
+    for key in ("dqn.eval.placements", "pretrain.eval.placements"):
+        placements = OmegaConf.select(cfg, key)
+        if placements is not None and not 1 <= placements <= len(PLACEMENTS):
+            errors.append(f"{key}={placements}: expected 1 to {len(PLACEMENTS)} placements within one pixel "
+                          f"({', '.join(PLACEMENTS)}, in that order)")
+        elif placements is not None and placements > 1 and margin is not None and margin < 1:
+            errors.append(f"{key}={placements} with data.margin={margin}: a sketch moved one pixel would lose the "
+                          "ink on the canvas edge, so expected data.margin >= 1 or placements=1")
     canvas_size = OmegaConf.select(cfg, "data.canvas_size")
     if canvas_size is not None and canvas_size < 36:
         errors.append(f"data.canvas_size={canvas_size}: the global network of Table 1 needs at least 36 pixels")

@@ -22,6 +22,8 @@ checkpoint_interval: 2000   # gradient updates between atomic checkpoints
 eval:                       # greedy redraws of evaluation sketches during training (the learning curve)
   interval: 10000           # strokes between evaluations (and at the start and the end)
   sketches_per_category: 8  # first validation sketches per paper category (data.val_fraction)
+  placements: 1             # each sketch at its first N placements within one pixel (1: as it is; 5: also moved
+                            # one pixel right, left, down and up; up to 9 with the diagonals), the mean over all
   keep_best: false          # true: the agent is the checkpoint with the best validation similarity (dqn_best.pt)
 # DQfD (Hester et al. 2018; torchrl_sketch/training/dqfd.py), beyond the paper: all off here.
 n_steps: 1                  # n-step returns (TorchRL's MultiStepTransform in the replay buffer)

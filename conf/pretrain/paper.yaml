@@ -25,7 +25,8 @@ progress: true              # tqdm progress bar
 eval:
   interval: 5000            # epochs between evaluations (and at the end)
   heldout_references: 128   # fixed held-out random references (own seed stream) for action accuracy
-  sketches_per_category: 8  # real test sketches per paper category for the greedy rollout (a subset of Table 3's)
+  sketches_per_category: 8  # first validation sketches per paper category for the greedy rollout (data.val_fraction)
+  placements: 1             # each at its first N placements within one pixel, as dqn.eval.placements
 dagger:                     # source=dagger (training/dagger.py); epochs are spread evenly over the iterations
   iterations: 8
   rollouts_per_iteration: 1000  # train sketches the learner redraws per iteration (one episode of env.total_strokes each)

@@ -15,7 +15,14 @@ from torchrl_sketch.data.formats import (
     save_npz,
     stroke3_to_drawing,
 )
-from torchrl_sketch.data.references import build_references, drawing_to_canvas, rasterize, translate_references
+from torchrl_sketch.data.references import (
+    PLACEMENTS,
+    build_references,
+    drawing_to_canvas,
+    placed_references,
+    rasterize,
+    translate_references,
+)
 from torchrl_sketch.data.root import (
     UnknownCategoryError,
     available_categories,
@@ -55,6 +62,8 @@ __all__ = [
     "available_categories",
     "build_references",
     "translate_references",
+    "PLACEMENTS",
+    "placed_references",
     "category_file",
     "category_stats",
     "default_data_root",

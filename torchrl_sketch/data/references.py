@@ -22,6 +22,23 @@ def translate_references(references: TensorDict, dx: int, dy: int, canvas_size: 
     return moved
 
 
+# Every placement within one pixel, in the order a multi-placement evaluation takes its first N
+# (``dqn.eval.placements``, ``pretrain.eval.placements``): the sketch as it is, then moved one pixel
+# right, left, down and up, then diagonally. ``(dx, dy)``: pixels right and down.
+PLACEMENTS = {"unmoved": (0, 0), "right": (1, 0), "left": (-1, 0), "down": (0, 1), "up": (0, -1),
+              "down-right": (1, 1), "up-left": (-1, -1), "up-right": (1, -1), "down-left": (-1, 1)}
+
+
+def placed_references(references: TensorDict, placements: int, canvas_size: int = canvas.CANVAS_SIZE) -> TensorDict:
+    """The references at the first ``placements`` of :data:`PLACEMENTS`, placement after placement
+    (batch ``[placements * K]``): one greedy redraw of each scores the agent on its sketches rather than on
+    their exact pixels, whose one-pixel moves shift a validation mean by up to a point."""
+    if not 1 <= placements <= len(PLACEMENTS):
+        raise ValueError(f"placements={placements}: expected 1 to {len(PLACEMENTS)} ({', '.join(PLACEMENTS)})")
+    offsets = list(PLACEMENTS.values())[:placements]
+    return torch.cat([translate_references(references, dx, dy, canvas_size) for dx, dy in offsets])
+
+
 def drawing_to_canvas(
     drawing: Drawing, canvas_size: int = canvas.CANVAS_SIZE, margin: int = canvas.CANVAS_MARGIN
 ) -> list[np.ndarray]:

@@ -30,14 +30,14 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from torchrl_sketch.data import translate_references
+from torchrl_sketch.data import PLACEMENTS, translate_references
 from torchrl_sketch.envs import SketchEnv
 from torchrl_sketch.envs.observation import shift_range, translated
 from torchrl_sketch.envs.rollout import run_episodes
 from torchrl_sketch.training.common import run_agent
 from torchrl_sketch.training.lookahead import masked_q_values
 
-OFFSETS = {"right": (1, 0), "left": (-1, 0), "down": (0, 1), "up": (0, -1)}
+OFFSETS = {name: PLACEMENTS[name] for name in ("right", "left", "down", "up")}  # the copies one pixel away
 
 
 class AgreementCounter(TensorDictModuleBase):

@@ -16,6 +16,7 @@ from torchrl_sketch.data import (
     drawing_to_canvas,
     first_split_drawings,
     paper_train_drawings,
+    placed_references,
 )
 from torchrl_sketch.envs import SketchEnv, run_episodes
 from torchrl_sketch.models import load_agent, make_qnetwork
@@ -49,10 +50,12 @@ def validation_drawings(cfg: DictConfig, per_category: int) -> list[Drawing]:
                                 cfg.data.val_fraction, cfg.data.limit_per_category)
 
 
-def evaluation_references(cfg: DictConfig, per_category: int) -> TensorDict:
-    """:func:`validation_drawings` as references, indexed in the train + test category order."""
+def evaluation_references(cfg: DictConfig, per_category: int, placements: int = 1) -> TensorDict:
+    """:func:`validation_drawings` as references, indexed in the train + test category order, at the
+    first ``placements`` placements within one pixel (:func:`torchrl_sketch.data.placed_references`)."""
     categories = [*cfg.data.train_categories, *cfg.data.test_categories]
-    return build_references(validation_drawings(cfg, per_category), categories, cfg.data.canvas_size, cfg.data.margin)
+    references = build_references(validation_drawings(cfg, per_category), categories, cfg.data.canvas_size, cfg.data.margin)
+    return placed_references(references, placements, cfg.data.canvas_size)
 
 
 def run_agent(agent_path, per_category: int | None = None):

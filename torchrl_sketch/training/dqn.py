@@ -588,7 +588,8 @@ def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_
         if isinstance(loss_module, DQfDLoss):
             loss_module.set_anchor()
         sync_targets()
-    eval_references = evaluation_references(cfg, int(dqn.eval.sketches_per_category)).to(device)
+    eval_references = evaluation_references(cfg, int(dqn.eval.sketches_per_category),
+                                            int(dqn.eval.placements)).to(device)
 
     best_path = run_dir / BEST_CHECKPOINT
 

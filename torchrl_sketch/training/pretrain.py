@@ -236,7 +236,8 @@ def run_pretraining(cfg: DictConfig, run_dir: Path) -> Path:
                                                 stroke_style(cfg), device=device)
     heldout = supervised_samples(heldout_references)
     heldout_references = heldout_references.select("reference", "start", "category")
-    references = evaluation_references(cfg, int(pretrain.eval.sketches_per_category)).to(device)
+    references = evaluation_references(cfg, int(pretrain.eval.sketches_per_category),
+                                       int(pretrain.eval.placements)).to(device)
     pools = SamplePools(cfg, run_dir, network)
     logger = make_logger(cfg, run_dir, "pretrain")
 
