@@ -214,6 +214,8 @@ def test_double_dqn_learns_from_the_agents_improved_episodes(tmp_path):
     consistency = shift_consistency.main([str(agent), "--per-category", "1"])
     assert consistency["sketches"] == len(PAPER_CATEGORIES) and 0 < consistency["asked"] <= 1
     assert 0 <= consistency["agreement"] <= 1 and set(consistency["moved_similarity"]) == set(shift_consistency.OFFSETS)
+    five = [consistency["similarity"], *consistency["moved_similarity"].values()]
+    assert consistency["placement_mean"] == pytest.approx(sum(five) / 5)
     state = load_checkpoint(agent)
     last_convolution = [key for key in state["actor"] if "global_network.4." in key]
     assert len(last_convolution) == 2, "its weight and bias"

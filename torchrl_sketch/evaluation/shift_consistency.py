@@ -12,8 +12,9 @@ as another image. Over the agent's greedy episodes on the run's validation sketc
   are not asked), over every move and over the moves before the drawing's last gain (moves to
   completion, :mod:`torchrl_sketch.envs.episode_metrics`);
 - **drawings one pixel away**: the greedy episodes on the sketches moved one pixel each way, their
-  mean similarity, and how far each copy's final similarity lies from the unmoved drawing's (mean
-  absolute difference, and the standard deviation over the five placements, per sketch).
+  mean similarity, how far each copy's final similarity lies from the unmoved drawing's (mean
+  absolute difference), the mean over the five placements (what ``dqn.eval.placements=5`` scores
+  during training) and the standard deviation over them, per sketch.
 
 An agent that has learnt the sketch agrees with itself one pixel away; where it does not, its
 outcome is partly a function of the pixel grid, which no training on other sketches can rank
@@ -96,6 +97,7 @@ def shift_consistency(agent_path, per_category: int | None = None) -> dict:
         "similarity": float(episodes.similarity.mean()),
         "moved_similarity": {name: float(value.mean()) for name, value in moved.items()},
         "moved_difference": {name: float((value - episodes.similarity).abs().mean()) for name, value in moved.items()},
+        "placement_mean": float(placements.mean()),  # what dqn.eval.placements=5 scores
         "placement_std": float(placements.std(0).mean()),
     }
 
@@ -119,7 +121,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
           f"| unmoved | {100 * result['similarity']:.2f} | |")
     for name, value in result["moved_similarity"].items():
         print(f"| one pixel {name} | {100 * value:.2f} | {100 * result['moved_difference'][name]:.2f} |")
-    print(f"standard deviation of a sketch's similarity over the five placements: {100 * result['placement_std']:.2f} points")
+    print(f"mean over the five placements: {100 * result['placement_mean']:.2f}; standard deviation of a sketch's "
+          f"similarity over them: {100 * result['placement_std']:.2f} points")
     return result
 
 
