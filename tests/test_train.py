@@ -22,7 +22,8 @@ from torchrl_sketch.envs import SketchEnv
 from torchrl_sketch.models import make_qvalue_actor
 from torchrl_sketch.models.qnet import QNetwork
 from torchrl_sketch.runs import REPO_ROOT, load_checkpoint
-from torchrl_sketch.training.dqn import freeze_untrained_layers
+from torchrl_sketch.train import resolve_checkpoint
+from torchrl_sketch.training.dqn import freeze_untrained_layers, run_dqn
 
 EXPERIMENTS = sorted(p.stem for p in (REPO_ROOT / "conf" / "experiment").glob("*.yaml"))
 
@@ -176,6 +177,20 @@ def test_same_seed_gives_the_same_agent(tmp_path):
     first, again, other = (trained_actor(tmp_path / name, seed) for name, seed in (("a", 0), ("b", 0), ("c", 1)))
     assert all(torch.equal(first[key], again[key]) for key in first)
     assert not all(torch.equal(first[key], other[key]) for key in first)
+
+
+@pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data
+def test_the_double_dqn_stage_called_from_python_depends_on_its_seed_alone(tmp_path):
+    """Whatever drew random numbers in the process before it, the stage trains the same agent from the same seed."""
+    cfg = compose_config("train", ["+experiment=smoke", "dqn.max_total_strokes=256", "dqn.eval.interval=256"])
+    classifier = resolve_checkpoint(cfg.stages.classifier)
+
+    def trained_actor(name: str, draws_before: int) -> dict:
+        torch.rand(draws_before)
+        return load_checkpoint(run_dqn(cfg, tmp_path / name, None, classifier))["actor"]
+
+    first, again = trained_actor("a", 1), trained_actor("b", 1000)
+    assert all(torch.equal(first[key], again[key]) for key in first)
 
 
 @pytest.mark.usefixtures("quickdraw_root")  # the default data root must hold the development data

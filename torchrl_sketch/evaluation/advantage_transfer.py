@@ -28,12 +28,12 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_sketch import canvas
-from torchrl_sketch.data import translate_references
+from torchrl_sketch.data import PLACEMENTS, translate_references
 from torchrl_sketch.envs import SketchEnv
 from torchrl_sketch.training.common import run_agent
 from torchrl_sketch.training.lookahead import RolloutLookahead, masked_q_values
 
-OFFSETS = {"right": (1, 0), "down": (0, 1)}
+OFFSETS = {name: PLACEMENTS[name] for name in ("right", "down")}
 
 
 def advantage_transfer(agent_path, candidates: int = 8, moves: Sequence[int] = (0, 10, 30, 60),

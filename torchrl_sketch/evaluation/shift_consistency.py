@@ -31,14 +31,14 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from torchrl_sketch.data import PLACEMENTS, translate_references
+from torchrl_sketch.data import PLACEMENTS, placed_references
 from torchrl_sketch.envs import SketchEnv
 from torchrl_sketch.envs.observation import shift_range, translated
 from torchrl_sketch.envs.rollout import run_episodes
 from torchrl_sketch.training.common import run_agent
 from torchrl_sketch.training.lookahead import masked_q_values
 
-OFFSETS = {name: PLACEMENTS[name] for name in ("right", "left", "down", "up")}  # the copies one pixel away
+OFFSETS = dict(list(PLACEMENTS.items())[1:5])  # the copies one pixel right, left, down and up: placements 2-5
 
 
 class AgreementCounter(TensorDictModuleBase):
@@ -84,9 +84,8 @@ def shift_consistency(agent_path, per_category: int | None = None) -> dict:
     agree, asked = torch.stack(counter.agree).cpu(), torch.stack(counter.asked).cpu()  # [T, B]
     moves = torch.arange(len(agree)).unsqueeze(1)
     gaining = moves < episodes.moves_to_completion.unsqueeze(0)  # [T, B]: the moves before the drawing is done
-    moved = {}
-    for name, (dx, dy) in OFFSETS.items():
-        moved[name] = run_episodes(env(translate_references(references, dx, dy, size)), actor).similarity
+    copies = placed_references(references, 1 + len(OFFSETS), size)[len(references):]  # all but the unmoved
+    moved = dict(zip(OFFSETS, run_episodes(env(copies), actor).similarity.view(len(OFFSETS), len(references))))
     placements = torch.stack([episodes.similarity, *moved.values()])  # [5, B]
     return {
         "sketches": len(references),

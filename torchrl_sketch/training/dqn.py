@@ -491,6 +491,9 @@ def fit_state_value_to_returns(cfg: DictConfig, loss_module: DQfDLoss, value_act
 
 def run_dqn(cfg: DictConfig, run_dir: Path, pretrained: Path | None, classifier_path: Path) -> Path:
     """Train with Double-DQN from ``pretrained`` and return the final checkpoint's path."""
+    # As pre-training does: exploration, replay sampling and the environments' seeds then depend on the
+    # seed alone, not on what drew random numbers in this process before the stage (a resume restores the state).
+    torch.manual_seed(int(cfg.seed))
     dqn, device = cfg.dqn, torch.device(cfg.device)
     checkpoint_path = run_dir / CHECKPOINT
     references, categories, drawings = training_references(cfg)
