@@ -7,7 +7,7 @@ defaults:
 
 host: 127.0.0.1
 port: 8000                # 0: any free port
-seed: 0                   # the greedy agent is deterministic; seeds Python, NumPy and torch all the same
+seed: 0                   # the agent is deterministic, greedy or planning; seeds Python, NumPy and torch all the same
 device: cpu               # cpu | cuda: where the agent and the classifier run
 threads: 1                # torch.set_num_threads of the server process
 
@@ -16,6 +16,10 @@ checkpoint: checkpoints/agent_dqn.pt               # the agent that redraws (loa
 classifier:
   checkpoint: checkpoints/classifier_all.pt        # the classifier that guesses (load_classifier): all 345 categories
 max_moves: 150            # the agent's moves per redraw (Table 2: total_strokes)
+# Planning at decision time (docs/evaluation.md): 1 draws greedily (argmax Q); K > 1 makes each move the
+# best of the agent's top K by its own rollouts to the end, a better drawing for K - 1 rollouts per move.
+lookahead_candidates: 1
+lookahead_moves: null     # with K > 1: null plans every move; N plans each redraw's first N moves only
 guesses: 3                # categories returned per guess, most probable first
 # The Q-network under bfloat16 autocast: faster for large batches on CPUs with AMX / AVX512-BF16,
 # slower for a single drawing, and its argmax may differ from the fp32 agent's now and then.

@@ -22,7 +22,7 @@ from hydra.errors import ConfigCompositionException
 from torchrl_sketch import canvas as cv
 from torchrl_sketch.config import ConfigError, compose_config
 from torchrl_sketch.data import available_categories, category_file, load_category, rasterize, split_drawings
-from torchrl_sketch.execute import commanded_canvas
+from torchrl_sketch.execute import agent_waypoints, commanded_canvas
 from torchrl_sketch.runs import repo_path
 from torchrl_sketch.models import load_classifier
 from torchrl_sketch.serve import create_app, serve_in_background
@@ -83,8 +83,9 @@ def test_a_bad_serve_override_fails_when_the_config_is_composed():
         compose_config("serve", ["port=abc"])
     assert "port" in str(error.value.__cause__) and "abc" in str(error.value.__cause__)
     with pytest.raises(ConfigError) as error:
-        compose_config("serve", ["port=70000", "jobs.robot=arm", "jobs.arm=ur5", "limits.max_points=0", "batching.redraw.max_wait_ms=-1"])
-    for line in ("port=70000: expected a TCP port in [0, 65535]", "jobs.robot='arm': expected one of the robot configs in conf/robot: kinematic, plotter, sapien",
+        compose_config("serve", ["port=70000", "jobs.robot=arm", "jobs.arm=ur5", "limits.max_points=0", "batching.redraw.max_wait_ms=-1",
+                                 "lookahead_candidates=0"])
+    for line in ("port=70000: expected a TCP port in [0, 65535]", "lookahead_candidates=0: expected a number > 0", "jobs.robot='arm': expected one of the robot configs in conf/robot: kinematic, plotter, sapien",
                  "jobs.arm='ur5': expected one of the arm configs in conf/arm: panda, teo, xarm_lite6",
                  "limits.max_points=0: expected a number > 0", "batching.redraw.max_wait_ms=-1.0: expected a number >= 0"):
         assert line in str(error.value)
@@ -146,6 +147,20 @@ def test_guesses_name_what_was_drawn(server):
             named += category in [g["category"] for g in guesses]
             asked += 1
     assert named >= 0.7 * asked, f"the true category was among the 3 guesses for only {named} of {asked} test sketches"
+
+
+def test_a_planning_server_redraws_as_the_robot_plans_and_says_so(tmp_path_factory, server, flower):
+    planning = ["lookahead_candidates=8", "lookahead_moves=1"]  # the first move, the best of the top 8 by rollouts
+    _, running = serve(tmp_path_factory, *planning)
+    with running as url, httpx.Client(base_url=url, timeout=120) as client:
+        info = client.get("/api/info").json()
+        planned = client.post("/api/redraw", json=drawing_json(flower)).json()
+    greedy = server.client.post("/api/redraw", json=drawing_json(flower)).json()
+    assert info["lookahead"] == {"candidates": 8, "moves": 1}
+    assert server.client.get("/api/info").json()["lookahead"] == {"candidates": 1, "moves": None}
+    assert planned["waypoints"] == agent_waypoints(flower, compose_config("execute", planning)).tolist()
+    assert greedy["waypoints"] == agent_waypoints(flower, compose_config("execute")).tolist()
+    assert planned["waypoints"][:2] != greedy["waypoints"][:2]  # the planner chose another first move here
 
 
 def test_concurrent_redraws_are_batched_and_each_gets_its_own_answer(server):

@@ -474,6 +474,8 @@ class ServeRoot(RunConfig):
     checkpoint: str = MISSING
     classifier: ServeClassifierConfig = MISSING
     max_moves: int = MISSING
+    lookahead_candidates: int = MISSING
+    lookahead_moves: Optional[int] = MISSING
     guesses: int = MISSING
     bf16: bool = MISSING
     limits: ServeLimitsConfig = MISSING
@@ -565,7 +567,7 @@ POSITIVE = (
     "classifier.train.batch_size", "classifier.train.lr", "classifier.eval.batch_size",
     "data.limit_per_category", "classifier.max_per_category", "classifier.model.input_pool",
     "classifier.model.first_kernel", "classifier.model.first_stride",
-    "max_moves", "guesses", "limits.max_body_bytes", "limits.max_strokes", "limits.max_points",
+    "max_moves", "lookahead_candidates", "lookahead_moves", "guesses", "limits.max_body_bytes", "limits.max_strokes", "limits.max_points",
     "limits.max_abs_coordinate", "batching.redraw.max_batch", "batching.redraw.max_pending",
     "batching.classify.max_batch", "batching.classify.max_pending", "jobs.max_jobs", "jobs.timeout_s",
     "jobs.keep",

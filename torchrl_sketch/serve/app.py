@@ -74,7 +74,8 @@ def create_app(cfg: DictConfig, run_dir: Path) -> FastAPI:
     torch.set_num_threads(cfg.threads)
     limits = DrawingLimits(**cfg.limits)
     sketcher = Sketcher(
-        repo_path(cfg.checkpoint), repo_path(cfg.classifier.checkpoint), cfg.max_moves, cfg.guesses, cfg.device, cfg.bf16
+        repo_path(cfg.checkpoint), repo_path(cfg.classifier.checkpoint), cfg.max_moves, cfg.guesses, cfg.device, cfg.bf16,
+        lookahead_candidates=cfg.lookahead_candidates, lookahead_moves=cfg.lookahead_moves,
     )
     def timing(batching: DictConfig) -> tuple:
         return batching.max_batch, batching.quiet_ms / 1e3, batching.max_wait_ms / 1e3, batching.max_pending
@@ -148,6 +149,7 @@ def create_app(cfg: DictConfig, run_dir: Path) -> FastAPI:
             "categories": sketcher.categories,
             "canvas_size": sketcher.canvas_size,
             "max_moves": sketcher.max_moves,
+            "lookahead": {"candidates": sketcher.lookahead_candidates, "moves": sketcher.lookahead_moves},
             "limits": {name: getattr(limits, name) for name in ("max_body_bytes", "max_strokes", "max_points", "max_abs_coordinate")},
             "robot": cfg.jobs.robot,
             "arm": cfg.jobs.arm,

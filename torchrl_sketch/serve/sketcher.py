@@ -2,9 +2,11 @@
 
 A person's drawing is fitted to the canvas exactly like a Quick, Draw! reference
 (:func:`torchrl_sketch.data.build_references`), the classifier names its top categories, and the
-greedy agent redraws it in one :class:`SketchEnv` episode (:func:`torchrl_sketch.envs.run_episodes`),
+agent redraws it in one :class:`SketchEnv` episode (:func:`torchrl_sketch.envs.run_episodes`),
 one environment per drawing, so a batch of concurrent requests costs one Q-network forward pass per
-move instead of one per move and request.
+move instead of one per move and request. The agent moves greedily, or plans its first moves (or
+every move) by its own rollouts as evaluation and the robot can
+(:func:`torchrl_sketch.training.lookahead.lookahead_policy`): a better drawing for more compute.
 
 :class:`BatchWorker` does the batching: requests that arrive while the worker thread is busy (or
 within ``max_wait`` of the first) are run together.
@@ -30,6 +32,7 @@ from torchrl_sketch import canvas as cv
 from torchrl_sketch.data import Drawing, build_references
 from torchrl_sketch.envs import SketchEnv, run_episodes
 from torchrl_sketch.models import load_agent, load_classifier
+from torchrl_sketch.training.lookahead import lookahead_policy
 
 log = logging.getLogger(__name__)
 
@@ -63,7 +66,7 @@ class Sketcher:
 
     def __init__(
         self, checkpoint: Path, classifier: Path, max_moves: int, top_k: int, device: str = "cpu", bf16: bool = False,
-        canvas_size: int = cv.CANVAS_SIZE,
+        canvas_size: int = cv.CANVAS_SIZE, *, lookahead_candidates: int, lookahead_moves: int | None,
     ):
         self.device = torch.device(device)
         self.actor = load_agent(checkpoint, device=self.device, bf16=bf16)
@@ -72,6 +75,7 @@ class Sketcher:
         self.max_moves = int(max_moves)
         self.top_k = min(int(top_k), len(self.categories))
         self.canvas_size = canvas_size
+        self.lookahead_candidates, self.lookahead_moves = int(lookahead_candidates), lookahead_moves
 
     def references(self, drawings: Sequence[Drawing]):
         """The reference bank of the drawings (packed canvases and start points), fitted like the data's."""
@@ -94,13 +98,15 @@ class Sketcher:
         return self.guess(cv.unpack_canvas(packed, self.canvas_size))
 
     def redraw(self, drawings: Sequence[Drawing]) -> list[Redraw]:
-        """One greedy episode of ``max_moves`` moves per drawing, all in one batched environment."""
+        """One episode of ``max_moves`` moves per drawing, all in one batched environment: greedy, or with
+        ``lookahead_candidates`` K > 1 each move (or each of the first ``lookahead_moves``) the best of
+        the agent's top K by its rollouts to the episode's end."""
         references = self.references(drawings)
         env = SketchEnv(
             references, batch_size=len(drawings), device=self.device, pixel_strokes=self.max_moves,
             total_strokes=self.max_moves, seed=0, canvas_size=self.canvas_size,
         )
-        episodes = run_episodes(env, self.actor)
+        episodes = run_episodes(env, lookahead_policy(self.actor, env, self.lookahead_candidates, self.lookahead_moves))
         guesses, agent_guesses = self.guess(episodes.reference), self.guess(episodes.canvas)
         similarity, mse_similarity = episodes.similarity.tolist(), episodes.mse_similarity.tolist()
         blank = episodes.blank_mse_similarity.tolist()
