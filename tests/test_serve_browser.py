@@ -153,10 +153,11 @@ def test_a_person_draws_sees_guesses_redraws_and_watches_teo(server, browser, tm
     if render_device_available():  # the camera needs a Vulkan device (.ci/run installs lavapipe)
         video = browser.find_element(By.CSS_SELECTOR, "#video-frame img")
         assert video.get_attribute("src").endswith("/execution.gif")
-        assert browser.execute_script("return arguments[0].complete && arguments[0].naturalWidth", video) > 0
+        # The page says "Done" as it sets the recording's src; the GIF then loads in the background.
+        wait_until(lambda: browser.execute_script("return arguments[0].complete && arguments[0].naturalWidth > 0", video), 30, "the recording")
     else:
         assert "no Vulkan device" in browser.find_element(By.ID, "stage").text
-    assert browser.execute_script("return document.getElementById('executed').naturalWidth") == 512
+    wait_until(lambda: browser.execute_script("return document.getElementById('executed').naturalWidth") == 512, 30, "TEO's ink")
     links = {a.get_attribute("id"): a.get_attribute("href") for a in browser.find_elements(By.CSS_SELECTOR, "#downloads a")}
     assert httpx.get(links["download-svg"]).text.startswith("<svg")
     assert httpx.get(links["download-csv"]).text.startswith("index,canvas_x")
