@@ -75,6 +75,8 @@ nav:
   - Training: training.md
   - Results:
       - The shipped agent, ablations, Table 3: results.md
+      - Double-DQN from the DAgger network: double-dqn.md
+      - Planning at decision time: planning.md
       - Paper-literal Table 3: table3_paper_literal.md
       - Table 3 over all 345 categories: table3_all_categories.md
   - Evaluation: evaluation.md

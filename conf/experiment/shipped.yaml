@@ -49,7 +49,7 @@ dqn:
   max_total_strokes: 150000 # Table 2's 15e4 strokes
   updates_per_batch: 16     # one update per 8 strokes
   gamma: 0.99               # Table 2: 0.9. With 0.99 the validation similarity held its start; with 0.9 it fell
-                            # 0.5-0.6 points within 10e3 strokes in each of three seeds (docs/results.md)
+                            # 0.5-0.6 points within 10e3 strokes in each of three seeds (docs/double-dqn.md)
   warmup_frames: 2000
   n_steps: 1                # 3-step returns held the start but gained less (docs/results.md, Ablations)
   loss_function: smooth_l1  # Huber TD error: bounded gradients while the values are still being learnt

@@ -9,7 +9,7 @@ evaluated (its ``dqn.eval.sketches_per_category``, its precision, its revisit ma
 counts without its mean over actions: a shift that every Q-value of a state shares, as the Q-head's
 calibration makes, moves no ranking. A group whose change alone costs similarity is where a stage
 damaged what the start knew; ``--random N`` adds N random changes of the same size in every
-parameter, to tell the direction of the updates from their size. docs/results.md reads the
+parameter, to tell the direction of the updates from their size. docs/double-dqn.md reads the
 Double-DQN variants this way.
 """
 

@@ -323,7 +323,8 @@ def run_pretraining_and_refinements(cfg: DictConfig, run_dir: Path) -> Path:
     from the network before; returns the last network's checkpoint.
 
     A refinement samples only the states the finished network visits itself and fits them at a lower
-    learning rate: what the first run's mixed, high-rate iterations leave undone (docs/results.md).
+    learning rate: what the first run's mixed, high-rate iterations leave undone (docs/results.md, the
+    shipped recipe from scratch).
     """
     path = run_pretraining(cfg, run_dir)
     for run in range(1, int(cfg.pretrain.dagger.refine.runs) + 1):
