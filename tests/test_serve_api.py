@@ -158,6 +158,9 @@ def test_a_planning_server_redraws_as_the_robot_plans_and_says_so(tmp_path_facto
     greedy = server.client.post("/api/redraw", json=drawing_json(flower)).json()
     assert info["lookahead"] == {"candidates": 8, "moves": 1}
     assert server.client.get("/api/info").json()["lookahead"] == {"candidates": 1, "moves": None}
+    _, greedy_with_moves = serve(tmp_path_factory, "lookahead_moves=3")  # K = 1 plans nothing: moves null
+    with greedy_with_moves as url:
+        assert httpx.get(f"{url}/api/info", timeout=60).json()["lookahead"] == {"candidates": 1, "moves": None}
     assert planned["waypoints"] == agent_waypoints(flower, compose_config("execute", planning)).tolist()
     assert greedy["waypoints"] == agent_waypoints(flower, compose_config("execute")).tolist()
     assert planned["waypoints"][:2] != greedy["waypoints"][:2]  # the planner chose another first move here

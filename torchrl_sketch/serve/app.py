@@ -149,7 +149,11 @@ def create_app(cfg: DictConfig, run_dir: Path) -> FastAPI:
             "categories": sketcher.categories,
             "canvas_size": sketcher.canvas_size,
             "max_moves": sketcher.max_moves,
-            "lookahead": {"candidates": sketcher.lookahead_candidates, "moves": sketcher.lookahead_moves},
+            # moves plan nothing when K = 1: null there, as Table 3's report writes it
+            "lookahead": {
+                "candidates": sketcher.lookahead_candidates,
+                "moves": sketcher.lookahead_moves if sketcher.lookahead_candidates > 1 else None,
+            },
             "limits": {name: getattr(limits, name) for name in ("max_body_bytes", "max_strokes", "max_points", "max_abs_coordinate")},
             "robot": cfg.jobs.robot,
             "arm": cfg.jobs.arm,
