@@ -48,7 +48,7 @@ from torchrl_sketch.models.classifier import ClassifierReward, load_classifier
 from torchrl_sketch.runs import load_checkpoint, repo_path, write_json_atomic
 from torchrl_sketch.training.common import make_expert
 from torchrl_sketch.training.expert import expert_policy
-from torchrl_sketch.training.lookahead import lookahead_policy
+from torchrl_sketch.training.lookahead import lookahead_policy, planned_moves
 
 
 class KnownCategoryTheta:
@@ -126,19 +126,19 @@ def evaluate_agent(
     theta = KnownCategoryTheta(classifier, categories, device)
     env = instantiate(cfg.env, references=references, theta=theta, batch_size=len(drawings), device=device)
 
-    candidates, planned_moves = int(cfg.eval.lookahead_candidates), cfg.eval.lookahead_moves
+    candidates, moves = int(cfg.eval.lookahead_candidates), cfg.eval.lookahead_moves
     agent_actor = load_agent(checkpoint, device)
-    agent = run_episodes(env, lookahead_policy(agent_actor, env, candidates, planned_moves))
+    agent = run_episodes(env, lookahead_policy(agent_actor, env, candidates, moves))
     expert = run_episodes(env, expert_policy(make_expert(cfg, references, drawings)))
     # The network before Double-DQN, acting as the agent acts (revisit mask, lookahead).
     before = (run_episodes(env, lookahead_policy(load_agent(pretrained, device, avoid_revisits=avoids_revisits(agent_actor)),
-                                                 env, candidates, planned_moves))
+                                                 env, candidates, moves))
               if pretrained is not None else None)
 
     sketches = _sketch_records(drawings, agent, expert, before)
     trained_on = trained.get("categories") or list(cfg.data.train_categories)
     rows = table3.category_rows(sketches, categories, trained_on, category_figures)
-    which_moves = "each move" if planned_moves is None else f"each of the first {planned_moves} moves"
+    which_moves = "each move" if moves is None else f"each of the first {moves} moves"
     planning = f", {which_moves} the best of {candidates} by rollouts" if candidates > 1 else ""
     title = f"Table 3: {Path(checkpoint).name}{planning}, {len(drawings)} test sketches"
     table3.write_csv(out_dir / "table3.csv", rows, table3.COLUMNS)
@@ -154,7 +154,7 @@ def evaluate_agent(
         "classifier": None if classifier is None else str(classifier),
         "classifier_categories": theta.known,
         "lookahead_candidates": candidates,
-        "lookahead_moves": planned_moves if candidates > 1 else None,
+        "lookahead_moves": planned_moves(candidates, moves),
         "sketches": len(drawings),
         "all_sketches": {column: _sketch_mean(sketches, column) for column in table3.MEASURED_COLUMNS},
         "train_mean": by_name.get(table3.MEAN_ROWS["train"]),

@@ -39,6 +39,7 @@ from torchrl_sketch.runs import repo_path
 from torchrl_sketch.serve.jobs import QueueFull, RobotJobs
 from torchrl_sketch.serve.schema import DrawingLimits, DrawingRequest, ExecuteRequest, ValidationError, describe_errors
 from torchrl_sketch.serve.sketcher import BatchWorker, Busy, Redraw, Sketcher, png_base64
+from torchrl_sketch.training.lookahead import planned_moves
 
 log = logging.getLogger(__name__)
 
@@ -149,10 +150,9 @@ def create_app(cfg: DictConfig, run_dir: Path) -> FastAPI:
             "categories": sketcher.categories,
             "canvas_size": sketcher.canvas_size,
             "max_moves": sketcher.max_moves,
-            # moves plan nothing when K = 1: null there, as Table 3's report writes it
             "lookahead": {
                 "candidates": sketcher.lookahead_candidates,
-                "moves": sketcher.lookahead_moves if sketcher.lookahead_candidates > 1 else None,
+                "moves": planned_moves(sketcher.lookahead_candidates, sketcher.lookahead_moves),
             },
             "limits": {name: getattr(limits, name) for name in ("max_body_bytes", "max_strokes", "max_points", "max_abs_coordinate")},
             "robot": cfg.jobs.robot,

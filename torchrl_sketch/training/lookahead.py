@@ -154,6 +154,11 @@ def planning_env(env: SketchEnv, num_envs: int) -> SketchEnv:
                      carry_keys=env.carry_keys)
 
 
+def planned_moves(candidates: int, moves: int | None) -> int | None:
+    """``moves`` as a report states it: None where one candidate plans nothing, so the setting has no effect."""
+    return moves if candidates > 1 else None
+
+
 def lookahead_policy(actor, env: SketchEnv, candidates: int, moves: int | None = None):
     """How an agent acts in ``env``: greedily (``actor`` itself) for ``candidates == 1``, else improved by
     rollouts of its top ``candidates`` actions in :func:`planning_env` copies of ``env`` at every move, or
