@@ -23,6 +23,10 @@ smoke: venv  ## a two-minute end-to-end training run
 test: venv  ## the whole test suite
 	$(PY) -m pytest -q
 
+# Ruff with the rule set pinned in pyproject.toml ([tool.ruff]); `ruff check --fix` mends most findings.
+lint: venv  ## ruff over the package, tests and docs' scripts
+	$(VENV)/bin/ruff check .
+
 # The documentation site (mkdocs.yml, docs/) into $(SITE_DIR); --strict fails on a broken link or docstring.
 SITE_DIR ?= site
 docs: venv  ## the documentation site -> site/
@@ -33,4 +37,4 @@ bench: venv
 	$(PY) -m torchrl_sketch.bench learner
 	$(PY) -m torchrl_sketch.bench ik
 
-.PHONY: venv demo smoke test docs bench
+.PHONY: venv demo smoke test lint docs bench

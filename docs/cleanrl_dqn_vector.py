@@ -15,8 +15,8 @@ import time
 import gymnasium as gym
 import numpy as np
 import torch
-import torch.nn as nn
 import torch.nn.functional as F
+from torch import nn
 
 import torchrl_sketch
 

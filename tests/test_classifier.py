@@ -11,9 +11,16 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from torchrl_sketch.config import ConfigError, compose_config
 from torchrl_sketch import canvas
-from torchrl_sketch.data import PAPER_CATEGORIES, available_categories, build_references, load_category, rasterize, split_drawings
+from torchrl_sketch.config import ConfigError, compose_config
+from torchrl_sketch.data import (
+    PAPER_CATEGORIES,
+    available_categories,
+    build_references,
+    load_category,
+    rasterize,
+    split_drawings,
+)
 from torchrl_sketch.envs import SketchEnv
 from torchrl_sketch.models.classifier import (
     ClassifierReward,

@@ -100,7 +100,7 @@ def test_the_command_line_fails_before_loading_any_data(tmp_path):
     result = subprocess.run(
         [sys.executable, "-m", "torchrl_sketch.train", "env.total_strokes=-5", f"data.root={tmp_path / 'absent'}",
          f"hydra.run.dir={tmp_path / 'run'}"],
-        cwd=REPO_ROOT, capture_output=True, text=True, timeout=120,
+        cwd=REPO_ROOT, capture_output=True, text=True, timeout=120, check=False,
     )
     assert result.returncode != 0
     assert "env.total_strokes=-5: expected a number > 0" in result.stderr

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import random
@@ -13,15 +14,15 @@ import numpy as np
 import pytest
 import torch
 
-from torchrl_sketch.config import ConfigError, compose_config
 from torchrl_sketch import canvas
+from torchrl_sketch.config import ConfigError, compose_config
 from torchrl_sketch.data import (
     PAPER_CATEGORIES,
     PAPER_TEST_CATEGORIES,
     PAPER_TRAIN_CATEGORIES,
+    PLACEMENTS,
     Drawing,
     IterStats,
-    PLACEMENTS,
     MalformedDataWarning,
     UnknownCategoryError,
     available_categories,
@@ -30,9 +31,9 @@ from torchrl_sketch.data import (
     default_data_root,
     drawing_to_canvas,
     drawing_to_stroke3,
+    first_test_drawings,
     iter_drawings,
     load_category,
-    first_test_drawings,
     paper_train_drawings,
     placed_references,
     rasterize,
@@ -451,7 +452,7 @@ def test_references_are_opencv_lines_through_the_patch_sized_moves(quickdraw_roo
             expected = np.zeros((canvas.CANVAS_SIZE, canvas.CANVAS_SIZE), np.uint8)
             for stroke in drawing_to_canvas(drawing):
                 dense = [tuple(stroke[0])]
-                for start, end in zip(stroke[:-1], stroke[1:]):
+                for start, end in itertools.pairwise(stroke):
                     dense += canvas.split_segment(start, end)[1:]
                 for start, end in zip(dense, dense[1:] or dense):  # a one-point stroke is a dot
                     cv2.line(expected, tuple(map(int, start)), tuple(map(int, end)), 1, canvas.LINE_THICKNESS, cv2.LINE_8)

@@ -80,9 +80,9 @@ def test_relative_links_point_at_existing_files_and_headings(page):
         file = (page.parent / path).resolve()
         if not file.exists():
             broken.append(f"{target}: no file {file}")
-        elif anchor and file.suffix == ".md" and "api" not in file.relative_to(REPO_ROOT).parts:
-            if anchor not in anchors(file):
-                broken.append(f"{target}: no heading #{anchor} in {file.name}")
+        elif (anchor and file.suffix == ".md" and "api" not in file.relative_to(REPO_ROOT).parts
+              and anchor not in anchors(file)):
+            broken.append(f"{target}: no heading #{anchor} in {file.name}")
     assert not broken, f"{page.name}: " + "; ".join(broken)
 
 
@@ -127,6 +127,7 @@ def test_site_builds_strictly(tmp_path):
     result = subprocess.run(
         [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(site)],
         cwd=REPO_ROOT, capture_output=True, text=True, env={**os.environ, "NO_MKDOCS_2_WARNING": "1"},
+        check=False,
     )
     assert result.returncode == 0, result.stdout + result.stderr
     for page in PAGES:

@@ -254,7 +254,7 @@ def test_gymnasium_env_passes_the_checker_and_terminates():
     assert observation["canvas"].shape == (M, M) and observation["canvas"].max() == 0
     assert observation["reference"].dtype == np.uint8 and observation["reference"].max() == 1
     for k in range(8):
-        observation, reward, terminated, truncated, info = env.step(act(5, 0, 1))
+        observation, _, terminated, truncated, info = env.step(act(5, 0, 1))
         assert terminated == (k == 7) and not truncated
     generated, reference = observation["canvas"].astype(int), observation["reference"].astype(int)
     assert generated.sum() > 0 and observation["step"].tolist() == [8]

@@ -21,16 +21,15 @@ import torch
 from matplotlib.image import imread
 from tensordict import TensorDict
 
-from torchrl_sketch.config import compose_config
 from torchrl_sketch import canvas
+from torchrl_sketch.config import compose_config
 from torchrl_sketch.data import build_references, drawing_to_canvas, load_category, split_drawings
-from torchrl_sketch.envs import SketchEnv
+from torchrl_sketch.envs import SketchEnv, run_episodes
 from torchrl_sketch.evaluate import evaluate
 from torchrl_sketch.evaluation import write_learning_curve
 from torchrl_sketch.evaluation.report import pretraining_history
-from torchrl_sketch.envs import run_episodes
-from torchrl_sketch.models import load_agent
 from torchrl_sketch.evaluation.table3 import PAPER_TABLE3
+from torchrl_sketch.models import load_agent
 from torchrl_sketch.models.classifier import SketchClassifier, save_classifier
 from torchrl_sketch.models.qnet import QNetwork, make_qvalue_actor
 from torchrl_sketch.runs import load_checkpoint, save_checkpoint
@@ -81,7 +80,7 @@ def run_dir(inputs, official_root, tmp_path_factory) -> Path:
         f"data.root={official_root}", f"eval.categories=[{','.join(CATEGORIES)}]",
         f"eval.per_category={PER_CATEGORY}", f"hydra.run.dir={out}", "threads=1",
     ]
-    result = subprocess.run(command, cwd=out, capture_output=True, text=True, timeout=300)
+    result = subprocess.run(command, cwd=out, capture_output=True, text=True, timeout=300, check=False)
     assert result.returncode == 0, result.stderr[-3000:]
     return out
 

@@ -103,7 +103,7 @@ def test_expert_lifts_the_pen_and_travels_to_the_next_stroke():
     expert = SketchExpert([strokes], 40, MIN_GAIN)
     env = SketchEnv(references, 1, pixel_strokes=40, total_strokes=40)
     data = _episode(env, expert_policy(expert), env.reset(), 40)[0]
-    dx, dy, pen_down = canvas.decode_action(data["action"])
+    _, _, pen_down = canvas.decode_action(data["action"])
     assert pen_down[:4].tolist() == [1, 1, 1, 1], "the first stroke is drawn first"
     travel = pen_down[4:] == 0
     first_travel = int(torch.nonzero(travel)[0])

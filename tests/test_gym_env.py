@@ -18,12 +18,10 @@ from gymnasium.utils.env_checker import check_env
 from gymnasium.vector import AutoresetMode
 from tensordict import TensorDict
 
-import torchrl_sketch
 from torchrl_sketch import GYM_ID, canvas
 from torchrl_sketch.config import compose_config
 from torchrl_sketch.data import PAPER_CATEGORIES, build_references, load_category
-from torchrl_sketch.envs import SketchEnv, SketchGymEnv, SketchVectorEnv, batched_env
-from torchrl_sketch.envs import render
+from torchrl_sketch.envs import SketchEnv, SketchGymEnv, SketchVectorEnv, batched_env, render
 from torchrl_sketch.runs import REPO_ROOT
 
 torch.set_num_threads(1)

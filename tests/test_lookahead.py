@@ -8,7 +8,7 @@ from tensordict import TensorDict
 
 from torchrl_sketch.config import compose_config
 from torchrl_sketch.data import PAPER_CATEGORIES, build_references, load_category
-from torchrl_sketch.envs import SketchEnv
+from torchrl_sketch.envs import SketchEnv, run_episodes
 from torchrl_sketch.evaluation import advantage_transfer, label_fit, lookahead, shift_consistency
 from torchrl_sketch.models import QNetwork, make_qvalue_actor
 from torchrl_sketch.runs import load_checkpoint
@@ -19,7 +19,6 @@ from torchrl_sketch.training.dqn import (
     run_dqn,
     uses_expert,
 )
-from torchrl_sketch.envs import run_episodes
 from torchrl_sketch.training.lookahead import RolloutLookahead, lookahead_policy
 
 torch.set_num_threads(1)

@@ -13,7 +13,7 @@ from torchrl_sketch.runs import start_run
 
 # Feature flags as /proc/cpuinfo lists them: a Skylake-SP server (AVX-512, no bf16), a Cooper Lake
 # (AVX512-BF16) and a Sapphire Rapids (AMX) one.
-SKYLAKE = "fpu sse sse2 avx avx2 fma avx512f avx512dq avx512cd avx512bw avx512vl".split()
+SKYLAKE = ["fpu", "sse", "sse2", "avx", "avx2", "fma", "avx512f", "avx512dq", "avx512cd", "avx512bw", "avx512vl"]
 COOPER_LAKE = [*SKYLAKE, "avx512_bf16"]
 SAPPHIRE_RAPIDS = [*COOPER_LAKE, "amx_bf16", "amx_tile", "amx_int8"]
 

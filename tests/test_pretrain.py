@@ -8,9 +8,9 @@ import pytest
 import torch
 
 from torchrl_sketch.canvas import NUM_ACTIONS, decode_action
+from torchrl_sketch.config import compose_config
 from torchrl_sketch.envs import SketchEnv
 from torchrl_sketch.models import load_agent, make_qvalue_actor
-from torchrl_sketch.config import compose_config
 from torchrl_sketch.training.pretrain import FINAL_CHECKPOINT, LAST_CHECKPOINT, run_pretraining, stroke_style
 from torchrl_sketch.training.random_strokes import StrokeStyle, draw_random_references, supervised_samples
 

@@ -24,7 +24,7 @@ def _execute(args: list[str], cwd: Path = REPO_ROOT, env_changes: dict | None = 
     env = {key: value for key, value in os.environ.items() if key != "QUICKDRAW_ROOT"} | (env_changes or {})
     env.setdefault("OMP_NUM_THREADS", "1")
     return subprocess.run([sys.executable, "-m", "torchrl_sketch.execute", *args], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=timeout)
+                          capture_output=True, text=True, timeout=timeout, check=False)
 
 
 def _data_root_env() -> dict:
@@ -79,7 +79,13 @@ def test_demo_runs_from_a_bare_clone_with_the_packaged_sample(tmp_path):
 
 
 def test_packaged_sample_holds_test_split_drawings_of_the_13_categories():
-    from torchrl_sketch.data import PAPER_CATEGORIES, PAPER_TRAIN_CATEGORIES, available_categories, load_category, split_of
+    from torchrl_sketch.data import (
+        PAPER_CATEGORIES,
+        PAPER_TRAIN_CATEGORIES,
+        available_categories,
+        load_category,
+        split_of,
+    )
     from torchrl_sketch.data.root import SAMPLE_ROOT
 
     assert available_categories(SAMPLE_ROOT) == sorted(PAPER_CATEGORIES)

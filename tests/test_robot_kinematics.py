@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import math
 import xml.etree.ElementTree as ET
@@ -106,7 +107,7 @@ def test_pen_up_is_lifted_off_the_surface_towards_the_robot(gridmap):
 def test_eq7_steps_accumulate_to_the_absolute_map(gridmap):
     waypoints = cv.trace_waypoints([np.array([[10, 10], [30, 14], [22, 40]])])
     current = gridmap.targets(waypoints[:1])[0]
-    for (x0, y0, _), (x1, y1, down) in zip(waypoints[:-1], waypoints[1:]):
+    for (x0, y0, _), (x1, y1, down) in itertools.pairwise(waypoints):
         current = gridmap.step(current, x1 - x0, y1 - y0, down)
     assert np.allclose(current, gridmap.targets(waypoints[-1:])[0])
 
@@ -219,8 +220,7 @@ def test_execute_draws_what_the_agent_drew(tmp_path, candidates, moves):
     """policy=agent: the robot's commanded canvas is the agent's own final canvas in the environment,
     greedy or planning (``lookahead_candidates``, at every move or the first ``lookahead_moves``)."""
     from torchrl_sketch.data import build_references, load_category
-    from torchrl_sketch.envs import SketchEnv
-    from torchrl_sketch.envs import run_episodes
+    from torchrl_sketch.envs import SketchEnv, run_episodes
     from torchrl_sketch.execute import commanded_canvas, run
     from torchrl_sketch.models import load_agent, make_qvalue_actor
     from torchrl_sketch.runs import save_checkpoint

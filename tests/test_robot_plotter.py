@@ -7,6 +7,7 @@ with the same lengths on paper.
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import re
@@ -18,8 +19,8 @@ import numpy as np
 import pytest
 import vpype as vp
 from hydra.errors import ConfigCompositionException
-
 from test_robot_execute import NO_VULKAN, _line_drawing_png
+
 from torchrl_sketch.config import ConfigError, compose_config
 from torchrl_sketch.robot.outputs import pen_down_strokes
 from torchrl_sketch.runs import REPO_ROOT
@@ -117,7 +118,7 @@ def test_a_png_sketch_becomes_svg_hpgl_and_gcode_that_read_back_to_the_agents_st
     env = {key: value for key, value in os.environ.items() if key != "QUICKDRAW_ROOT"}
     env |= {"VK_ICD_FILENAMES": NO_VULKAN, "OMP_NUM_THREADS": "1"}  # no Vulkan device is needed
     result = subprocess.run([sys.executable, "-X", "importtime", "-m", "torchrl_sketch.execute", "robot=plotter", f"sketch.file={png}",
-                             f"hydra.run.dir={run_dir}"], cwd=REPO_ROOT, env=env, capture_output=True, text=True, timeout=900)
+                             f"hydra.run.dir={run_dir}"], cwd=REPO_ROOT, env=env, capture_output=True, text=True, timeout=900, check=False)
     assert result.returncode == 0, result.stderr[-3000:]
     metrics = check_plot_files(run_dir, compose_config("execute", ["robot=plotter"]))
     assert metrics["sketch"].startswith("house.png") and metrics["source"] == "agent" and metrics["robot"] == "plotter"
@@ -171,7 +172,7 @@ def test_linesort_reorders_the_same_strokes_for_less_pen_up_travel(tmp_path):
     svg_sorted, _ = svg_strokes(tmp_path / "sorted" / "plot.svg")
     assert len(svg_sorted) == len(svg_agent)
     assert sorted(lengths(svg_sorted).round(3)) == pytest.approx(sorted(lengths(svg_agent).round(3)), abs=1e-3)
-    travel = sum(np.linalg.norm(b[0] - a[-1]) for a, b in zip(svg_sorted, svg_sorted[1:]))
+    travel = sum(np.linalg.norm(b[0] - a[-1]) for a, b in itertools.pairwise(svg_sorted))
     assert travel == pytest.approx(sorted_["pen_up_travel_mm"], rel=1e-3)  # the metric is the file's travel
 
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
-import math
 
 import numpy as np
 import pytest
@@ -22,7 +21,7 @@ from torchrl_sketch.robot.trajectory import JointTrajectory, rest_to_rest, time_
 torch.set_num_threads(1)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _setup(arm: str = "teo"):
     """The robot setup of ``execute robot=sapien arm=<arm>``, rendering off."""
     return build(compose_config("execute", ["robot=sapien", f"arm={arm}", "robot.sim.render=off"]))
@@ -75,7 +74,7 @@ def test_simulated_execution_follows_the_trajectorys_timing():
     waypoints = cv.trace_waypoints([np.array([[30, 40], [50, 44]])])
     plan = _plan(waypoints)
     execution = DrawingScene(GRIDMAP, SIM_OFF, SETUP.spec).execute(plan.trajectory)
-    positions, velocities, _ = plan.trajectory.sample(execution.times)
+    positions, _, _ = plan.trajectory.sample(execution.times)
     assert np.allclose(execution.q_command, positions)
     assert execution.duration == pytest.approx(plan.trajectory.duration + SIM_OFF.settle_time, abs=2 * SIM_OFF.timestep)
     assert np.abs(np.rad2deg(execution.q_actual - positions)).max() < 0.2

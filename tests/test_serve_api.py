@@ -23,8 +23,8 @@ from torchrl_sketch import canvas as cv
 from torchrl_sketch.config import ConfigError, compose_config
 from torchrl_sketch.data import available_categories, category_file, load_category, rasterize, split_drawings
 from torchrl_sketch.execute import agent_waypoints, commanded_canvas
-from torchrl_sketch.runs import repo_path
 from torchrl_sketch.models import load_classifier
+from torchrl_sketch.runs import repo_path
 from torchrl_sketch.serve import create_app, serve_in_background
 
 torch.set_num_threads(1)
@@ -261,7 +261,7 @@ def test_robot_job_runs_execute_on_the_agents_waypoints_and_serves_only_its_file
 
 
 def test_robot_jobs_run_on_the_arm_the_server_was_started_with(tmp_path_factory):
-    app, running = serve(tmp_path_factory, "jobs.arm=xarm_lite6")
+    _, running = serve(tmp_path_factory, "jobs.arm=xarm_lite6")
     with running as url, httpx.Client(base_url=url, timeout=120) as client:
         assert client.get("/api/info").json()["arm"] == "xarm_lite6"
         job = wait_for_job(client, client.post("/api/execute", json=LINE).json()["job"])

@@ -20,7 +20,6 @@ from pathlib import Path
 import httpx
 import psutil
 import pytest
-
 from test_serve_browser import REPO_ROOT, free_port
 
 LINE = {"drawing": [[[0, 30, 60, 90], [0, 40, 0, 40]]]}

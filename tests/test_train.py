@@ -13,11 +13,11 @@ from pathlib import Path
 
 import pytest
 import torch
-from torchrl_sketch.config import TrainedLayers, compose_config
 from tensordict import TensorDict
 from torchrl.objectives import DQNLoss
 
 from torchrl_sketch import canvas
+from torchrl_sketch.config import TrainedLayers, compose_config
 from torchrl_sketch.envs import SketchEnv
 from torchrl_sketch.models import make_qvalue_actor
 from torchrl_sketch.models.qnet import QNetwork
@@ -295,7 +295,7 @@ def test_two_seed_multirun_through_the_submitit_launcher(tmp_path):
                "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=20", "hydra.launcher.cpus_per_task=1",
                f"hydra.sweep.dir={tmp_path}", "stages.evaluate=false", "logger.backend=null"]
     result = subprocess.run(command, cwd=REPO_ROOT, capture_output=True, text=True, timeout=900,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"}, check=False)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     seeds = {json.loads((tmp_path / job / "run_info.json").read_text())["seed"]: tmp_path / job for job in ("0", "1")}
     assert sorted(seeds) == [0, 1]

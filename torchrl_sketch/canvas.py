@@ -69,7 +69,7 @@ def decode_action(action, patch_size: int = PATCH_SIZE):
 
 
 # ------------------------------------------------------------------------------------- line model
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def stamp_table(patch_size: int = PATCH_SIZE, thickness: int = LINE_THICKNESS):
     """Pixel offsets that ``cv2.line`` inks for each move, relative to the start point.
 
@@ -258,7 +258,7 @@ def translate_packed(packed: torch.Tensor, dx: int, dy: int, canvas_size: int = 
     return pack_canvas(moved)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _bit_table(device: str, dtype: torch.dtype) -> torch.Tensor:
     """``[256, 8]``: bit ``i`` (LSB first) of every byte value."""
     values = torch.arange(256, device=device).unsqueeze(1)

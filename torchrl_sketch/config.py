@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import torch
 from hydra.core.config_store import ConfigStore
@@ -87,14 +87,14 @@ class LoggerBackend(str, Enum):
 # ------------------------------------------------------------------------------------- groups
 @dataclass
 class DataConfig:
-    root: Optional[str] = MISSING
+    root: str | None = MISSING
     train_categories: Any = MISSING  # a list of names | "all" (expanded in validate)
     test_categories: list[str] = MISSING
     test_fraction: float = MISSING
     val_fraction: float = MISSING
     train_size: int = MISSING
     seed: int = MISSING
-    limit_per_category: Optional[int] = MISSING
+    limit_per_category: int | None = MISSING
     canvas_size: int = MISSING
     margin: int = MISSING
 
@@ -163,9 +163,9 @@ class ClassifierEvalConfig:
 @dataclass
 class ClassifierConfig:
     categories: Any = MISSING  # "paper" | "all" | a list of names (checked in validate)
-    max_per_category: Optional[int] = MISSING
+    max_per_category: int | None = MISSING
     test_fraction: float = MISSING
-    checkpoint: Optional[str] = MISSING
+    checkpoint: str | None = MISSING
     model: ClassifierModelConfig = MISSING
     train: ClassifierTrainConfig = MISSING
     augment: ClassifierAugmentConfig = MISSING
@@ -209,7 +209,7 @@ class DaggerConfig:
 @dataclass
 class PretrainConfig:
     source: PretrainSource = MISSING
-    init: Optional[str] = MISSING
+    init: str | None = MISSING
     epochs: int = MISSING
     batch_size: int = MISSING
     lr: float = MISSING
@@ -345,13 +345,13 @@ class EvalConfig:
     per_category: int = MISSING
     figures: bool = MISSING
     lookahead_candidates: int = MISSING
-    lookahead_moves: Optional[int] = MISSING
+    lookahead_moves: int | None = MISSING
 
 
 # -------------------------------------------------------------------------- entry-point roots
 @dataclass
 class LoggerConfig:
-    backend: Optional[LoggerBackend] = MISSING
+    backend: LoggerBackend | None = MISSING
 
 
 @dataclass
@@ -361,8 +361,8 @@ class TrainLoggerConfig(LoggerConfig):
 
 @dataclass
 class StagesConfig:
-    classifier: Optional[str] = MISSING
-    pretrain: Optional[str] = MISSING
+    classifier: str | None = MISSING
+    pretrain: str | None = MISSING
     dqn: bool = MISSING
     evaluate: bool = MISSING
 
@@ -426,8 +426,8 @@ class EvaluateRoot(RunConfig):
     classifier: ClassifierConfig = MISSING
     expert: ExpertConfig = MISSING
     eval: EvalConfig = MISSING
-    checkpoint: Optional[str] = MISSING
-    pretrained: Optional[str] = MISSING
+    checkpoint: str | None = MISSING
+    pretrained: str | None = MISSING
 
 
 @dataclass
@@ -475,7 +475,7 @@ class ServeRoot(RunConfig):
     classifier: ServeClassifierConfig = MISSING
     max_moves: int = MISSING
     lookahead_candidates: int = MISSING
-    lookahead_moves: Optional[int] = MISSING
+    lookahead_moves: int | None = MISSING
     guesses: int = MISSING
     bf16: bool = MISSING
     limits: ServeLimitsConfig = MISSING
@@ -881,12 +881,12 @@ class BoardSearchSchema:
 @dataclass
 class BoardConfig:
     placement: BoardPlacement = MISSING
-    centre: Optional[list[float]] = MISSING
-    normal: Optional[list[float]] = MISSING
-    up: Optional[list[float]] = MISSING
+    centre: list[float] | None = MISSING
+    normal: list[float] | None = MISSING
+    up: list[float] | None = MISSING
     size: list[float] = MISSING
     thickness: float = MISSING
-    search: Optional[BoardSearchSchema] = MISSING
+    search: BoardSearchSchema | None = MISSING
 
 
 @dataclass
@@ -949,7 +949,7 @@ class RobotConfig(BackendConfig):
     gridmap: GridmapConfig = MISSING
     ik: IKSchema = MISSING
     trajectory: TrajectorySchema = MISSING
-    sim: Optional[SimSchema] = MISSING  # null for robot=kinematic (no simulation)
+    sim: SimSchema | None = MISSING  # null for robot=kinematic (no simulation)
     ink_threshold: float = MISSING
     image_size: int = MISSING
 
@@ -986,7 +986,7 @@ class HPGLDevice(str, Enum):
 @dataclass
 class HPGLConfig:
     device: HPGLDevice = MISSING
-    velocity_cm_s: Optional[int] = MISSING
+    velocity_cm_s: int | None = MISSING
 
 
 @dataclass
@@ -1004,7 +1004,7 @@ class GCodeConfig:
 class PlotConfig:
     paper: PaperSize = MISSING
     orientation: Orientation = MISSING
-    size_mm: Optional[list[float]] = MISSING
+    size_mm: list[float] | None = MISSING
     margin_mm: float = MISSING
     linesort: bool = MISSING
     pen_width_mm: float = MISSING
@@ -1023,7 +1023,7 @@ class PlotterConfig(BackendConfig):
 class SketchConfig:
     category: str = MISSING
     index: int = MISSING
-    file: Optional[str] = MISSING
+    file: str | None = MISSING
 
 
 @dataclass
@@ -1035,11 +1035,11 @@ class ExecuteRoot(RunConfig):
     board: BoardConfig = MISSING
     sketch: SketchConfig = MISSING
     policy: Policy = MISSING
-    checkpoint: Optional[str] = MISSING
+    checkpoint: str | None = MISSING
     lookahead_candidates: int = MISSING
-    lookahead_moves: Optional[int] = MISSING
+    lookahead_moves: int | None = MISSING
     max_moves: int = MISSING
-    waypoints: Optional[str] = MISSING
+    waypoints: str | None = MISSING
 
 
 ConfigStore.instance().store(group="robot", name="schema", node=RobotConfig)

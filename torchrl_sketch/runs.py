@@ -85,7 +85,6 @@ def start_run(cfg, run_dir: Path) -> Path:
     override fails at once with the key, the value and what is allowed.
     """
     from torchrl_sketch.config import to_container, validate
-
     from torchrl_sketch.precision import config_precision
 
     validate(cfg)

@@ -164,7 +164,7 @@ def _closures(step: str, sample: TensorDict) -> dict[str, object]:
     else:
         shipped = compose_config("train", ["+experiment=shipped"])
         dqn, bf16 = shipped.dqn, use_bf16(shipped)
-        factory = lambda: make_qnetwork(shipped.model, shipped.env)  # noqa: E731
+        factory = lambda: make_qnetwork(shipped.model, shipped.env)
         closures.update(_named(f"recipe {'bf16' if bf16 else 'fp32'}", _double_dqn(
             sample, factory, bf16, float(dqn.gamma), int(dqn.n_steps), float(dqn.margin.margin),
             float(dqn.margin.weight), bool(shipped.model.compile))))

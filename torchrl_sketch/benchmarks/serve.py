@@ -153,7 +153,7 @@ def run_classify(args) -> dict:
     """p50 / p95 of ``POST /api/classify`` for each number of simultaneous clients."""
     bodies = _bodies(64)  # cycled: what is timed is the request, not which sketch
     figures: dict = {"requests_per_client": args.classify_requests, "clients": {}}
-    with running_server(args.overrides) as (url, startup_s):
+    with running_server(args.overrides) as (url, _):
         info = httpx.get(f"{url}/api/info").json()
         figures["categories"] = len(info["categories"])
         for clients in args.classify_clients:

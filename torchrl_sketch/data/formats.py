@@ -12,6 +12,7 @@ skippable noise but a wrong file (e.g. raw data passed as simplified), so it rai
 
 from __future__ import annotations
 
+import itertools
 import json
 import warnings
 from collections.abc import Iterator, Mapping, Sequence
@@ -225,7 +226,7 @@ def stroke3_to_drawing(rows: np.ndarray, category: str, key_id: str) -> Drawing 
     points = np.cumsum(rows[:, :2].astype(np.float64), axis=0)
     ends = np.flatnonzero(rows[:, 2] != 0) + 1
     bounds = [0, *ends.tolist()] + ([len(rows)] if not len(ends) or ends[-1] != len(rows) else [])
-    strokes = [points[start:end] for start, end in zip(bounds[:-1], bounds[1:])]
+    strokes = [points[start:end] for start, end in itertools.pairwise(bounds)]
     return Drawing(strokes=strokes, category=category, key_id=key_id)
 
 

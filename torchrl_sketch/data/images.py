@@ -61,12 +61,13 @@ def read_sketch_file(path: str | Path, index: int = 0) -> Drawing:
 # ---------------------------------------------------------------------------------------------- SVG
 def read_svg(path: str | Path) -> Drawing:
     """Every shape's outline in an SVG, one stroke per subpath, in user units after transforms."""
-    from svgelements import SVG, Close, Line, Move, Path as SvgPath, Shape
+    from svgelements import SVG, Close, Line, Move, Shape
+    from svgelements import Path as SvgPath
 
     path = Path(path)
     try:
         document = SVG.parse(str(path))
-    except Exception as error:  # noqa: BLE001 - svgelements raises XML and value errors of its own
+    except Exception as error:  # svgelements raises XML and value errors of its own
         raise ValueError(f"{path}: cannot parse SVG ({error})") from error
     shapes = [SvgPath(element) for element in document.elements() if isinstance(element, Shape)]
     shapes = [shape for shape in shapes if len(shape) and shape.bbox() is not None]

@@ -12,9 +12,9 @@ from torchrl_sketch.envs.sketch_env import EpisodeState, SketchEnv
 from torchrl_sketch.envs.vector_env import SketchVectorEnv
 
 __all__ = [
+    "GYM_ID",
     "EpisodeState",
     "Episodes",
-    "GYM_ID",
     "SketchEnv",
     "SketchGymEnv",
     "SketchVectorEnv",

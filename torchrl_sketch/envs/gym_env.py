@@ -19,8 +19,14 @@ from gymnasium import spaces
 from tensordict import TensorDict, TensorDictBase
 
 from torchrl_sketch import GYM_ID, canvas
-from torchrl_sketch.data import (DEFAULT_TEST_FRACTION, DEFAULT_TRAIN_SIZE, DEFAULT_VAL_FRACTION, PAPER_CATEGORIES, build_references,
-                                 paper_train_drawings)
+from torchrl_sketch.data import (
+    DEFAULT_TEST_FRACTION,
+    DEFAULT_TRAIN_SIZE,
+    DEFAULT_VAL_FRACTION,
+    PAPER_CATEGORIES,
+    build_references,
+    paper_train_drawings,
+)
 from torchrl_sketch.envs.render import HumanWindow, sketch_frames
 from torchrl_sketch.envs.sketch_env import EpisodeState, SketchEnv, Theta
 

@@ -316,7 +316,7 @@ class SketchEnv(EnvBase):
             raise ValueError(f"copy_episodes needs {repeats} x {source.batch_size[0]} environments over the same "
                              f"{len(source.references)} references, got {self.batch_size[0]} over {len(self.references)}")
         state, origin = self._state, source.episode
-        for name in EpisodeState.__slots__[:-1]:
+        for name in EpisodeState.TENSORS:
             setattr(state, name, getattr(origin, name).repeat_interleave(repeats, 0).to(self.device))
         state.carried = {key: value.repeat_interleave(repeats, 0).to(self.device) for key, value in origin.carried.items()}
 
@@ -464,19 +464,10 @@ class EpisodeState:
     is ``sum(R^2)`` (at least 1).
     """
 
-    __slots__ = (
-        "reference_index",
-        "canvas",
-        "reference",
-        "pen",
-        "pen_down",
-        "step_count",
-        "category",
-        "error",
-        "ink",
-        "visited",
-        "carried",
-    )
+    TENSORS = ("canvas", "category", "error", "ink", "pen", "pen_down", "reference", "reference_index", "step_count",
+               "visited")
+    """The attributes that are one tensor each; ``carried`` is a dict of them, by key."""
+    __slots__ = (*TENSORS, "carried")
 
     @property
     def similarity(self) -> torch.Tensor:

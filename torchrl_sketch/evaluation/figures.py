@@ -7,6 +7,7 @@ drawn with matplotlib's object API (no pyplot state), so they render headless an
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -95,7 +96,7 @@ def learning_curve_figure(path: Path, pretraining: Sequence[dict], double_dqn: S
             x = [row[x_key] for row in history]
             axes.plot(x, [100 * row["eval/similarity"] for row in history], marker="o", label="similarity")
             axes.plot(x, [100 * row["eval/mse_similarity"] for row in history], marker=".", alpha=0.6, label="1 - MSE")
-            for before, row in zip(history, history[1:]):
+            for before, row in itertools.pairwise(history):
                 if row.get("run", 0) != before.get("run", 0):
                     axes.axvline(before[x_key], color="gray", linestyle=":", linewidth=1)
                     axes.annotate(f"run {row['run'] + 1}", (before[x_key], 1), xycoords=("data", "axes fraction"),

@@ -36,15 +36,15 @@ from torchrl_sketch.data import (
     available_categories,
     build_references,
     category_stats,
+    first_test_drawings,
     load_category,
     sketch_stats,
-    first_test_drawings,
 )
 from torchrl_sketch.envs import Episodes, run_episodes
 from torchrl_sketch.evaluation import figures, table3
 from torchrl_sketch.models import load_agent
-from torchrl_sketch.models.qnet import avoids_revisits
 from torchrl_sketch.models.classifier import ClassifierReward, load_classifier
+from torchrl_sketch.models.qnet import avoids_revisits
 from torchrl_sketch.runs import load_checkpoint, repo_path, write_json_atomic
 from torchrl_sketch.training.common import make_expert
 from torchrl_sketch.training.expert import expert_policy

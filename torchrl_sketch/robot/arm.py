@@ -72,7 +72,7 @@ class ArmSpec:
     views: tuple[CameraView, ...]
 
     @classmethod
-    def from_config(cls, arm) -> "ArmSpec":
+    def from_config(cls, arm) -> ArmSpec:
         """From the composed (validated) ``arm`` node."""
         from torchrl_sketch.config import to_container
 
@@ -120,7 +120,7 @@ def _rpy_matrix(rpy) -> np.ndarray:
                      [-sp, cp * sr, cp * cr]])
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def marker_urdf(urdf_path: str, flange_link: str, marker: MarkerMount) -> str:
     """The URDF at ``urdf_path`` with a marker fixed to ``flange_link`` and every mesh path made absolute.
 

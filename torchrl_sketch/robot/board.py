@@ -18,7 +18,6 @@ points it missed by how much.
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from dataclasses import dataclass
 

@@ -23,7 +23,8 @@ import torch
 
 from torchrl_sketch.robot.arm import TIP_LINK, ArmSpec
 
-@functools.lru_cache(maxsize=None)
+
+@functools.cache
 def _load_chain(urdf_text: str, base_link: str, end_link: str, dtype: torch.dtype) -> pk.SerialChain:
     return pk.build_serial_chain_from_urdf(urdf_text.encode(), end_link, base_link).to(dtype=dtype)
 
@@ -134,7 +135,8 @@ class UnreachableWaypointsError(ValueError):
 
 
 def _residuals(arm: Arm, q, targets, approach, cos_max, config: IKConfig):
-    """Task residual ``[B, 4]`` (position error, weighted cone violation) and its Jacobian ``[B, 4, dof]``."""
+    """Task residual ``[B, 4]`` (position error, weighted cone violation), its Jacobian ``[B, 4, dof]`` and the
+    cone violation ``[B]`` in radians."""
     J, pose = arm.jacobian(q)
     position, tool_z = pose[:, :3, 3], pose[:, :3, 2]
     cos_tilt = (tool_z * approach).sum(-1).clamp(-1.0, 1.0)
@@ -146,7 +148,7 @@ def _residuals(arm: Arm, q, targets, approach, cos_max, config: IKConfig):
     tilt_row = -(axis.unsqueeze(1) @ J[:, 3:]) * (excess > 0).unsqueeze(-1).unsqueeze(-1)
     jac = torch.cat([J[:, :3], config.tilt_weight * tilt_row], dim=1)
     residual = torch.cat([targets - position, -config.tilt_weight * excess.unsqueeze(-1)], dim=1)
-    return residual, jac, position, tilt, excess
+    return residual, jac, excess
 
 
 def _lm_iterations(arm, q, targets, approach, config: IKConfig, active: torch.Tensor, posture=None, smooth: bool = False):
@@ -165,7 +167,7 @@ def _lm_iterations(arm, q, targets, approach, config: IKConfig, active: torch.Te
     for _ in range(config.smoothing_iterations if smooth else config.iterations):
         # only the rows still moving are computed: the converged ones of a large batch cost nothing
         q_rows = q[rows]
-        residual, jac, position, tilt, excess = _residuals(arm, q_rows, targets[rows], approach[rows], cos_max, config)
+        residual, jac, excess = _residuals(arm, q_rows, targets[rows], approach[rows], cos_max, config)
         if not smooth:
             moving = ~((residual[:, :3].norm(dim=-1) < done_pos) & (excess < math.radians(0.05)))
             rows, q_rows, residual, jac = rows[moving], q_rows[moving], residual[moving], jac[moving]
@@ -207,7 +209,7 @@ def solve_seed(arm: Arm, target: torch.Tensor, approach: torch.Tensor, config: I
     targets = target.expand(config.seed_restarts, 3)
     approaches = approach.expand(config.seed_restarts, 3)
     q, _ = _lm_iterations(arm, starts, targets, approaches, config, torch.ones(len(starts), dtype=torch.bool))
-    error, _, excess, reachable = _evaluate(arm, q, targets, approaches, config)
+    error, _, _, reachable = _evaluate(arm, q, targets, approaches, config)
     margin = torch.minimum(q - arm.lower, arm.upper - q).div(span).amin(-1)
     score = torch.where(reachable, margin, -1.0 - error)
     best = int(score.argmax())

@@ -29,8 +29,8 @@ def write_svg(waypoints: np.ndarray, path: Path, canvas_size: int, cell_size: fl
     """The drawn strokes as SVG polylines in canvas pixels, sized in millimetres on the board."""
     side_mm = canvas_size * cell_size * 1e3
     lines = [
-        f'<svg xmlns="http://www.w3.org/2000/svg" width="{side_mm:.1f}mm" height="{side_mm:.1f}mm" '
-        f'viewBox="-0.5 -0.5 {canvas_size} {canvas_size}">',
+        (f'<svg xmlns="http://www.w3.org/2000/svg" width="{side_mm:.1f}mm" height="{side_mm:.1f}mm" '
+         f'viewBox="-0.5 -0.5 {canvas_size} {canvas_size}">'),
         f'<rect x="-0.5" y="-0.5" width="{canvas_size}" height="{canvas_size}" fill="white"/>',
     ]
     for stroke in pen_down_strokes(waypoints):

@@ -19,6 +19,7 @@ drives its PD targets with it).
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from dataclasses import dataclass
@@ -77,7 +78,7 @@ class JointTrajectory:
         Path(path).write_text(json.dumps(self.to_ros()))
 
     @classmethod
-    def from_ros(cls, message: dict) -> "JointTrajectory":
+    def from_ros(cls, message: dict) -> JointTrajectory:
         """The trajectory of a :meth:`to_ros` message (a ``trajectory.json``), to sample or replay.
 
         Between two points the acceleration is the change of velocity over the interval, which
@@ -116,7 +117,7 @@ def rest_to_rest(
     if min_durations is None:
         min_durations = np.zeros(len(q) - 1)
     times, positions, velocities, accelerations, segments = [0.0], [q[0]], [np.zeros(q.shape[1])], [], []
-    for k, (start, end) in enumerate(zip(q[:-1], q[1:])):
+    for k, (start, end) in enumerate(itertools.pairwise(q)):
         delta = end - start
         moving = np.abs(delta) > 1e-12
         if not moving.any():

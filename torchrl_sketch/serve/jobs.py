@@ -23,9 +23,9 @@ import signal
 import sys
 import threading
 import time
-from multiprocessing import forkserver
 from collections import OrderedDict
 from dataclasses import dataclass, field
+from multiprocessing import forkserver
 from pathlib import Path
 from typing import Any
 
@@ -223,7 +223,7 @@ class RobotJobs:
                 continue
             try:
                 self._run(job)
-            except Exception as error:  # noqa: BLE001 - a job never ends the worker
+            except Exception as error:  # a job never ends the worker
                 log.exception("robot job %s", job.id)
                 self._finish(job, error=f"{type(error).__name__}: {error}")
 

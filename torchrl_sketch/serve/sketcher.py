@@ -186,7 +186,7 @@ class BatchWorker(Generic[Item, Result]):
                     continue
                 try:
                     batch.append(await asyncio.wait_for(self._queue.get(), min(self.quiet, deadline - loop.time())))
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     break
             batch = [(item, future) for item, future in batch if not future.done()]  # clients that gave up
             if not batch:
@@ -195,7 +195,7 @@ class BatchWorker(Generic[Item, Result]):
             start = time.perf_counter()
             try:
                 results = await loop.run_in_executor(self._executor, self.function, [item for item, _ in batch])
-            except Exception as error:  # noqa: BLE001 - reported to each request of the batch
+            except Exception as error:  # reported to each request of the batch
                 log.exception("%s batch of %d failed", self.name, len(batch))
                 for _, future in batch:
                     if not future.done():

@@ -25,6 +25,7 @@ squared-error count). The expert never leaves the canvas: every target is a refe
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 
 import numpy as np
@@ -42,7 +43,7 @@ EXPERT_IN_KEYS = ("canvas", "reference", "pen", "step_count", "reference_id")
 """Observation keys the expert reads."""
 
 _FAR = 1 << 40
-_BYTE_POPCOUNT = torch.tensor([bin(value).count("1") for value in range(256)], dtype=torch.int64)
+_BYTE_POPCOUNT = torch.tensor([value.bit_count() for value in range(256)], dtype=torch.int64)
 
 
 # --------------------------------------------------------------------------- open-loop tracer
@@ -73,7 +74,7 @@ def stroke_edges(strokes: Sequence[np.ndarray]) -> np.ndarray:
         dense = canvas.densify_stroke(stroke)
         if len(dense) == 1:
             edges.append((*dense[0], *dense[0]))
-        edges.extend((*start, *end) for start, end in zip(dense[:-1], dense[1:]))
+        edges.extend((*start, *end) for start, end in itertools.pairwise(dense))
     return np.asarray(edges, dtype=np.int64).reshape(-1, 4)
 
 
