@@ -257,3 +257,8 @@ def test_pretraining_history_follows_the_init_chain(tmp_path):
     assert write_learning_curve(tmp_path / "curve.png", refined, None).stat().st_size > 10_000
     in_place = run("in_place", 10, tmp_path / "in_place" / "pretrain.pt", [0.6])  # fine-tuned over itself
     assert [row["epoch"] for row in pretraining_history(in_place)] == [10]
+    agent = tmp_path / "dqn" / "dqn_last.pt"  # DAgger after Double-DQN: the agent's history counts strokes
+    save_checkpoint(agent, {"frames": 1000, "config": {"pretrain": {"init": str(first)}},
+                            "history": [{"strokes": 1000, "eval/similarity": 0.75}]})
+    after_dqn = run("after_dqn", 30, agent, [0.8])
+    assert [(row["run"], row["epoch"]) for row in pretraining_history(after_dqn)] == [(0, 30)]

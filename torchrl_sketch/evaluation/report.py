@@ -186,13 +186,17 @@ def pretraining_history(checkpoint: Path) -> list[dict]:
     """The evaluations of a pre-trained network and of every run it was fine-tuned from, in order.
 
     A run started from ``pretrain.init`` (a DAgger refinement, say) keeps only its own evaluations;
-    this follows the ``init`` chain back while those checkpoints exist and counts epochs from the first
-    run's start. Each row gains ``"run"``: 0 for the first run, 1 for the next, ...
+    this follows the ``init`` chain back while those checkpoints exist and are pre-training checkpoints
+    (a Double-DQN agent as ``init`` ends it: its evaluations count strokes, not epochs) and counts epochs
+    from the first run's start. Each row gains ``"run"``: 0 for the first run, 1 for the next, ...
     """
     chain, seen, path = [], set(), Path(checkpoint)
     while path.resolve() not in seen:  # a run fine-tuned in place names its own checkpoint as init
         seen.add(path.resolve())
-        chain.append(load_checkpoint(path, "cpu"))
+        payload = load_checkpoint(path, "cpu")
+        if chain and "epoch" not in payload:
+            break
+        chain.append(payload)
         init = ((chain[-1].get("config") or {}).get("pretrain") or {}).get("init")
         if init is None or not repo_path(init).is_file():
             break
